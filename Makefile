@@ -1,0 +1,24 @@
+# Each target sets itself up: it creates .venv if missing and installs dmzoo with its extras.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.dmzoo-installed
+
+.PHONY: install test demo benchmarks model-table
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,onnx]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider tests
+
+demo: $(STAMP)
+	$(PY) -m dmzoo.demo --out demo_out
+
+model-table: $(STAMP)
+	$(PY) scripts/model_table.py --update README.md

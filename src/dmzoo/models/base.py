@@ -1,0 +1,95 @@
+"""The shared front of every dmzoo model: input checks and input normalisation."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+#: ImageNet statistics for RGB in [0, 1].
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+#: Matterport3D raw-depth statistics in metres, from the authors' code (DESIGN.md section 1).
+MATTERPORT_DEPTH_MEAN = 2.1489
+MATTERPORT_DEPTH_STD = 1.4279
+
+
+class DepthCompletionModel(nn.Module):
+    """Base class: checks ``(rgb, depth, mask)`` and normalises them the way the paper's code does.
+
+    Subclasses implement :meth:`forward_normalized`. ``forward`` takes RGB in [0, 1]
+    (N x 3 x H x W) and raw sensor depth in metres (N x 1 x H x W, 0 = missing) and returns log
+    depth (natural log of metres), N x 1 x H x W. The mask of valid sensor pixels is
+    ``depth > 0`` unless given.
+
+    Args:
+        rgb_mean, rgb_std: per-channel statistics applied to RGB in [0, 1].
+        depth_mean, depth_std: statistics (metres) that standardise valid depth; zeros stay zero.
+    """
+
+    def __init__(self, rgb_mean: tuple[float, float, float] = IMAGENET_MEAN,
+                 rgb_std: tuple[float, float, float] = IMAGENET_STD,
+                 depth_mean: float = MATTERPORT_DEPTH_MEAN,
+                 depth_std: float = MATTERPORT_DEPTH_STD) -> None:
+        super().__init__()
+        self.register_buffer("rgb_mean", torch.tensor(rgb_mean).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("rgb_std", torch.tensor(rgb_std).view(1, 3, 1, 1), persistent=False)
+        self.depth_mean = float(depth_mean)
+        self.depth_std = float(depth_std)
+
+    @staticmethod
+    def check_inputs(rgb: torch.Tensor, depth: torch.Tensor,
+                     mask: torch.Tensor | None = None) -> None:
+        """Raise ``ValueError`` saying what was expected when the inputs do not fit."""
+        if rgb.ndim != 4 or rgb.shape[1] != 3:
+            raise ValueError(f"rgb must be N x 3 x H x W (RGB in [0, 1]), got shape {tuple(rgb.shape)}; "
+                             "add a batch axis with rgb[None] or move channels first with "
+                             "rgb.permute(0, 3, 1, 2)")
+        if depth.ndim != 4 or depth.shape[1] != 1:
+            raise ValueError(f"depth must be N x 1 x H x W (metres, 0 = missing), got shape "
+                             f"{tuple(depth.shape)}; add the channel axis with depth[:, None]")
+        if rgb.shape[0] != depth.shape[0]:
+            raise ValueError(f"batch mismatch: rgb has {rgb.shape[0]} images, depth has {depth.shape[0]}")
+        if rgb.shape[-2:] != depth.shape[-2:]:
+            raise ValueError(f"size mismatch: rgb is {tuple(rgb.shape[-2:])} (H, W), depth is "
+                             f"{tuple(depth.shape[-2:])}; resize the depth with nearest-neighbour "
+                             "interpolation to the RGB size first")
+        if mask is not None and mask.shape != depth.shape:
+            raise ValueError(f"mask must have the depth's shape {tuple(depth.shape)}, got {tuple(mask.shape)}")
+        if not torch.isfinite(depth).all():
+            bad = int((~torch.isfinite(depth)).sum())
+            raise ValueError(f"depth has {bad} non-finite values (NaN or inf); mark missing "
+                             "readings with 0 instead, e.g. torch.nan_to_num(depth, nan=0.0, posinf=0.0)")
+
+    def normalize(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+        """ImageNet-normalise RGB; standardise depth where the mask is set, zero elsewhere."""
+        rgb = (rgb - self.rgb_mean.to(rgb.dtype)) / self.rgb_std.to(rgb.dtype)
+        depth = torch.where(mask > 0, (depth - self.depth_mean) / self.depth_std,
+                            torch.zeros_like(depth))
+        return rgb, depth
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor,
+                mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Return log depth (N x 1 x H x W) from RGB in [0, 1] and sensor depth in metres."""
+        self.check_inputs(rgb, depth, mask)
+        mask = (depth > 0).to(depth.dtype) if mask is None else mask.to(depth.dtype)
+        rgb_n, depth_n = self.normalize(rgb, depth, mask)
+        return self.forward_normalized(rgb_n, depth_n, mask)
+
+    def forward_normalized(self, rgb: torch.Tensor, depth: torch.Tensor,
+                           mask: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    @torch.no_grad()
+    def predict(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None,
+                align_median: bool = False) -> torch.Tensor:
+        """Completed depth in metres (N x 1 x H x W).
+
+        With ``align_median``, each image's log prediction is shifted so that its median over the
+        valid sensor pixels equals that of the sensor (no ground truth is used). This pins the
+        global scale that the pairwise losses leave free.
+        """
+        log_depth = self(rgb, depth, mask)
+        if align_median:
+            from dmzoo.losses import align_median_log_depth
+            log_depth = align_median_log_depth(log_depth, depth)
+        return log_depth.exp()

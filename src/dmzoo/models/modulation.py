@@ -1,0 +1,127 @@
+"""The decoder modulation branch: a mask encoder and SPADE blocks (Park et al. 2019)."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from dmzoo.models.lrn import conv1x1, conv3x3, resize_to
+
+
+class MaskEncoder(nn.Module):
+    """Encode the validity mask at full resolution: conv3x3 1->32, LReLU, conv3x3 32->64, LReLU.
+
+    Both convolutions have a bias, so that a mostly-zero mask still gives a signal. The authors'
+    code feeds ``mask + 1`` (values 1 and 2); ``mask_offset`` keeps that choice adjustable.
+    """
+
+    def __init__(self, hidden: int = 32, out_channels: int = 64, negative_slope: float = 0.2,
+                 mask_offset: float = 1.0) -> None:
+        super().__init__()
+        self.mask_offset = mask_offset
+        self.out_channels = out_channels
+        self.net = nn.Sequential(conv3x3(1, hidden), nn.LeakyReLU(negative_slope),
+                                 conv3x3(hidden, out_channels), nn.LeakyReLU(negative_slope))
+
+    def forward(self, mask: torch.Tensor) -> torch.Tensor:
+        return self.net(mask + self.mask_offset)
+
+
+class SPADE(nn.Module):
+    """Spatially-adaptive denormalisation: ``(1 + gamma(m)) * BN(x) + beta(m)``.
+
+    The normalisation is a BatchNorm without affine parameters (the paper's batch mean and biased
+    standard deviation per channel); ``gamma`` and ``beta`` are 3x3 convolutions of the mask
+    features without bias, resized to the input's size.
+    """
+
+    def __init__(self, channels: int, mask_channels: int) -> None:
+        super().__init__()
+        self.norm = nn.BatchNorm2d(channels, affine=False)
+        self.gamma = conv3x3(mask_channels, channels, bias=False)
+        self.beta = conv3x3(mask_channels, channels, bias=False)
+
+    def forward(self, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
+        m = resize_to(mask_features, x)
+        return (1 + self.gamma(m)) * self.norm(x) + self.beta(m)
+
+
+class SPADEBlock(nn.Module):
+    """``SPADE -> act -> conv3x3 -> SPADE -> act -> conv3x3`` plus a residual.
+
+    The hidden width is ``min(in, out)``; the residual is a 1x1 convolution without bias where
+    the channel count changes, the identity otherwise.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, mask_channels: int,
+                 negative_slope: float = 0.2) -> None:
+        super().__init__()
+        hidden = min(in_channels, out_channels)
+        self.spade1 = SPADE(in_channels, mask_channels)
+        self.conv1 = conv3x3(in_channels, hidden)
+        self.spade2 = SPADE(hidden, mask_channels)
+        self.conv2 = conv3x3(hidden, out_channels)
+        self.act = nn.LeakyReLU(negative_slope)
+        self.shortcut = (nn.Identity() if in_channels == out_channels
+                         else conv1x1(in_channels, out_channels))
+
+    def forward(self, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
+        h = self.conv1(self.act(self.spade1(x, mask_features)))
+        h = self.conv2(self.act(self.spade2(h, mask_features)))
+        return self.shortcut(x) + h
+
+
+class MaskProjection(nn.Module):
+    """Resize the shared 64-channel mask features to one decoder scale, then conv3x3 + LReLU."""
+
+    def __init__(self, in_channels: int, out_channels: int, negative_slope: float = 0.2) -> None:
+        super().__init__()
+        self.conv = conv3x3(in_channels, out_channels)
+        self.act = nn.LeakyReLU(negative_slope)
+
+    def forward(self, mask_features: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+        return self.act(self.conv(resize_to(mask_features, ref)))
+
+
+class DecoderModulation(nn.Module):
+    """The whole modulation branch: the shared mask encoder and six SPADE blocks.
+
+    Four blocks follow the four CRPs (channels ``decoder_channels``, strides 32, 16, 8, 4); two
+    more, each after a x2 upsampling, bring the map back to full resolution (32 -> 16, 16 -> 16).
+    Each block gets the mask features resized to its scale and projected to ``mask_channels[i]``
+    (256, 128, 64, 32, 32, 16).
+    """
+
+    def __init__(self, decoder_channels: Sequence[int] = (256, 128, 64, 32),
+                 mask_channels: Sequence[int] = (256, 128, 64, 32, 32, 16),
+                 head_channels: Sequence[int] = (16, 16), mask_features: int = 64,
+                 negative_slope: float = 0.2, mask_offset: float = 1.0) -> None:
+        super().__init__()
+        if len(mask_channels) != len(decoder_channels) + len(head_channels):
+            raise ValueError("mask_channels needs one entry per SPADE block "
+                             f"({len(decoder_channels) + len(head_channels)}), got {tuple(mask_channels)}")
+        ins = list(decoder_channels) + [decoder_channels[-1], head_channels[0]]
+        outs = list(decoder_channels) + list(head_channels)
+        self.mask_encoder = MaskEncoder(out_channels=mask_features, negative_slope=negative_slope,
+                                        mask_offset=mask_offset)
+        self.projections = nn.ModuleList(MaskProjection(mask_features, c, negative_slope)
+                                         for c in mask_channels)
+        self.blocks = nn.ModuleList(SPADEBlock(i, o, m, negative_slope)
+                                    for i, o, m in zip(ins, outs, mask_channels))
+        self.num_decoder_blocks = len(decoder_channels)
+
+    def block(self, index: int, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
+        """Apply SPADE block ``index`` to ``x``, modulated by the shared mask features."""
+        return self.blocks[index](x, self.projections[index](mask_features, x))
+
+    def upsample(self, x: torch.Tensor, mask_features: torch.Tensor,
+                 size: tuple[int, int]) -> torch.Tensor:
+        """The last two blocks: stride 4 -> up x2 -> block -> up to ``size`` (H, W) -> block."""
+        first = self.num_decoder_blocks
+        half = (-(-size[0] // 2), -(-size[1] // 2))
+        x = self.block(first, F.interpolate(x, size=half, mode="bilinear", align_corners=False),
+                       mask_features)
+        return self.block(first + 1, F.interpolate(x, size=size, mode="bilinear",
+                                                   align_corners=False), mask_features)

@@ -1,0 +1,205 @@
+"""The model zoo: registry, architecture facts from DESIGN.md, shapes, errors and weights."""
+import huggingface_hub.constants
+import pytest
+import timm
+import torch
+
+import dmzoo
+from dmzoo.models import DMLRN
+
+# DESIGN.md section 1: channels at strides 4, 8, 16, 32.
+TAPS = {0: (24, 40, 112, 320), 1: (24, 40, 112, 320), 2: (24, 48, 120, 352),
+        3: (32, 48, 136, 384), 4: (32, 56, 160, 448)}
+# DESIGN.md section 1: parameter counts of the authors' implementation, millions.
+AUTHORS_PARAMS = {"dm_lrn": (9.182, 11.688, 12.799, 15.711, 22.369),
+                  "lrn": (4.126, 6.632, 7.743, 10.654, 17.313)}
+NAMES = [f"{v}_b{b}" for v in ("lrn", "lrn_mask", "dm_lrn") for b in range(5)]
+
+
+def inputs(n=2, h=64, w=80, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    rgb = torch.rand(n, 3, h, w, generator=g)
+    depth = 0.5 + 4 * torch.rand(n, 1, h, w, generator=g)
+    depth[torch.rand(n, 1, h, w, generator=g) < 0.3] = 0
+    return rgb, depth
+
+
+def test_registry_lists_the_fifteen_names():
+    assert dmzoo.list_models() == sorted(NAMES)
+    assert dmzoo.list_models("dm_lrn_*") == [f"dm_lrn_b{b}" for b in range(5)]
+
+
+def test_unknown_model_lists_choices():
+    with pytest.raises(ValueError, match="unknown model 'dm_lrn_b9'.*dm_lrn_b0"):
+        dmzoo.create_model("dm_lrn_b9")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_model_runs_forward_and_backward(name):
+    torch.manual_seed(0)
+    model = dmzoo.create_model(name)
+    rgb, depth = inputs(h=48, w=64)
+    out = model(rgb, depth)
+    assert out.shape == (2, 1, 48, 64)
+    out.mean().backward()
+    stem = model.encoder.body.conv_stem.weight
+    assert stem.shape[1] == (5 if name.startswith("lrn_mask") else 4)
+    assert stem.grad is not None and stem.grad.abs().sum() > 0
+    head_grad = [p.grad for p in model.head.parameters()]
+    assert all(g is not None and torch.isfinite(g).all() for g in head_grad)
+
+
+@pytest.mark.parametrize("backbone", range(5))
+def test_encoder_taps_match_design(backbone):
+    model = dmzoo.create_model(f"lrn_b{backbone}")
+    assert model.encoder.channels == TAPS[backbone]
+    assert model.encoder.strides == (4, 8, 16, 32)
+    feats = model.encoder(torch.zeros(1, 4, 64, 96))
+    assert [tuple(f.shape[1:]) for f in feats] == [
+        (c, 64 // s, 96 // s) for c, s in zip(TAPS[backbone], (4, 8, 16, 32))]
+
+
+@pytest.mark.parametrize("variant", ["dm_lrn", "lrn"])
+@pytest.mark.parametrize("backbone", range(5))
+def test_parameter_counts_match_the_authors_implementation(variant, backbone):
+    model = dmzoo.create_model(f"{variant}_b{backbone}")
+    count = sum(p.numel() for p in model.parameters()) / 1e6
+    assert count == pytest.approx(AUTHORS_PARAMS[variant][backbone], rel=1e-3)
+
+
+def test_decoder_structure_follows_the_paper():
+    model = dmzoo.create_model("dm_lrn_b0")
+    assert model.decoder.channels == (256, 128, 64, 32)
+    assert [len(c.convs) for c in model.decoder.crp] == [4, 4, 4, 4]
+    blocks = model.modulation.blocks
+    assert len(blocks) == 6
+    assert [b.spade1.norm.num_features for b in blocks] == [256, 128, 64, 32, 32, 16]
+    assert [b.conv2.out_channels for b in blocks] == [256, 128, 64, 32, 16, 16]
+    assert all(b.spade1.norm.affine is False for b in blocks)
+    assert all(b.spade1.gamma.bias is None and b.spade1.beta.bias is None for b in blocks)
+    enc = model.modulation.mask_encoder.net
+    assert (enc[0].in_channels, enc[0].out_channels, enc[2].out_channels) == (1, 32, 64)
+    assert enc[0].bias is not None and enc[2].bias is not None
+    assert [p.conv.out_channels for p in model.modulation.projections] == [256, 128, 64, 32, 32, 16]
+
+
+def test_spade_is_batchnorm_without_affine_then_modulation():
+    from dmzoo.models import SPADE
+    torch.manual_seed(0)
+    spade = SPADE(8, 4).train()
+    x, m = torch.randn(3, 8, 10, 12) * 3 + 1, torch.randn(3, 4, 5, 6)
+    mu = x.mean(dim=(0, 2, 3), keepdim=True)
+    sigma = x.var(dim=(0, 2, 3), unbiased=False, keepdim=True).add(spade.norm.eps).sqrt()
+    m_up = torch.nn.functional.interpolate(m, size=(10, 12), mode="bilinear", align_corners=False)
+    expected = (1 + spade.gamma(m_up)) * (x - mu) / sigma + spade.beta(m_up)
+    torch.testing.assert_close(spade(x, m), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_mask_changes_dm_lrn_output_through_the_modulation_branch():
+    torch.manual_seed(0)
+    rgb, depth = inputs()
+    full = torch.ones_like(depth)
+    holes = full.clone()
+    holes[..., :32, :] = 0
+    outputs = {}
+    for name in ("dm_lrn_b0", "lrn_b0"):
+        model = dmzoo.create_model(name).eval()
+        # The same normalised RGB-D input, only the mask differs.
+        rgb_n, depth_n = model.normalize(rgb, depth, (depth > 0).float())
+        with torch.no_grad():
+            outputs[name] = [model.forward_normalized(rgb_n, depth_n, m) for m in (full, holes)]
+    a, b = outputs["dm_lrn_b0"]
+    assert (a - b).abs().max() > 1e-4
+    # The plain LRN has no modulation branch and no mask input: the mask cannot reach it.
+    torch.testing.assert_close(*outputs["lrn_b0"], rtol=0, atol=0)
+    model = dmzoo.create_model("dm_lrn_b0")
+    model(rgb, depth, holes).mean().backward()
+    assert model.modulation.mask_encoder.net[0].weight.grad.abs().sum() > 0
+
+
+def test_depth_normalisation_keeps_zeros_and_standardises_valid_depth():
+    model = dmzoo.create_model("lrn_b0")
+    rgb, depth = torch.full((1, 3, 2, 2), 0.5), torch.tensor([[[[0.0, 2.1489], [3.5768, 0.0]]]])
+    rgb_n, depth_n = model.normalize(rgb, depth, (depth > 0).float())
+    torch.testing.assert_close(depth_n, torch.tensor([[[[0.0, 0.0], [1.0, 0.0]]]]))
+    torch.testing.assert_close(rgb_n[0, :, 0, 0], torch.tensor([(0.5 - 0.485) / 0.229,
+                                                                (0.5 - 0.456) / 0.224,
+                                                                (0.5 - 0.406) / 0.225]))
+
+
+@pytest.mark.parametrize("size", [(228, 304), (256, 1216), (352, 1216), (480, 640)])
+def test_output_has_the_input_size(size):
+    model = dmzoo.create_model("dm_lrn_b0").eval()
+    rgb, depth = inputs(n=1, h=size[0], w=size[1])
+    with torch.no_grad():
+        assert model(rgb, depth).shape == (1, 1, *size)
+
+
+def test_lrn_head_handles_odd_sizes():
+    model = dmzoo.create_model("lrn_b0").eval()
+    rgb, depth = inputs(n=1, h=37, w=51)
+    with torch.no_grad():
+        assert model(rgb, depth).shape == (1, 1, 37, 51)
+
+
+def test_predict_returns_metres():
+    model = dmzoo.create_model("lrn_b0").eval()
+    rgb, depth = inputs(n=1)
+    torch.testing.assert_close(model.predict(rgb, depth), model(rgb, depth).exp())
+
+
+@pytest.mark.parametrize("rgb_shape,depth_shape,message", [
+    ((2, 4, 32, 32), (2, 1, 32, 32), r"rgb must be N x 3 x H x W"),
+    ((2, 3, 32, 32), (2, 2, 32, 32), r"depth must be N x 1 x H x W"),
+    ((2, 3, 32, 32), (3, 1, 32, 32), r"batch mismatch: rgb has 2 images, depth has 3"),
+    ((2, 3, 32, 32), (2, 1, 32, 16), r"size mismatch"),
+    ((32, 32, 3), (2, 1, 32, 32), r"rgb must be N x 3 x H x W"),
+])
+def test_bad_shapes_raise_clear_errors(rgb_shape, depth_shape, message):
+    model = dmzoo.create_model("lrn_b0")
+    with pytest.raises(ValueError, match=message):
+        model(torch.rand(rgb_shape), torch.rand(depth_shape))
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_non_finite_depth_is_rejected(bad):
+    model = dmzoo.create_model("lrn_b0")
+    rgb, depth = inputs(n=1, h=32, w=32)
+    depth[0, 0, 3, 4] = bad
+    with pytest.raises(ValueError, match="1 non-finite values.*mark missing readings with 0"):
+        model(rgb, depth)
+
+
+def test_pretrained_file_is_loaded_and_stem_adapted(tmp_path):
+    torch.manual_seed(1)
+    reference = timm.create_model("efficientnet_b0")
+    path = tmp_path / "efficientnet_b0.pth"
+    torch.save(reference.state_dict(), path)
+    for name, chans in (("dm_lrn_b0", 4), ("lrn_mask_b0", 5)):
+        model = dmzoo.create_model(name, pretrained=str(path))
+        stem = model.encoder.body.conv_stem.weight
+        w = reference.conv_stem.weight
+        # timm adapts a 3-channel stem by repeating the RGB filters and rescaling by 3 / in_chans.
+        expected = w.repeat(1, 2, 1, 1)[:, :chans] * (3 / chans)
+        torch.testing.assert_close(stem, expected)
+        torch.testing.assert_close(model.encoder.body.blocks[3][0].conv_pw.weight,
+                                   reference.blocks[3][0].conv_pw.weight)
+
+
+def test_missing_pretrained_file_says_what_to_pass(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist; pass the path of a timm state dict"):
+        dmzoo.create_model("dm_lrn_b0", pretrained=str(tmp_path / "nope.pth"))
+
+
+def test_offline_hub_download_explains_the_file_option(monkeypatch):
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_HOME", "/nonexistent-dmzoo-hf-home")
+    with pytest.raises(RuntimeError, match=r"pass a local timm state dict instead.*pretrained="):
+        dmzoo.create_model("lrn_b0", pretrained=True)
+
+
+def test_model_kwargs_reach_the_model():
+    model = dmzoo.create_model("dm_lrn_b1", decoder_width=128, depth_mean=1.0)
+    assert isinstance(model, DMLRN) and model.decoder.channels == (128, 64, 32, 16)
+    assert model.depth_mean == 1.0
