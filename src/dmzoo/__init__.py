@@ -1,5 +1,6 @@
 """dmzoo: DM-LRN depth completion (Senushkin et al., CVPR 2021) as a PyTorch Lightning zoo."""
 from dmzoo.models import create_model, list_models, register_model
+from dmzoo.module import DepthCompletionModule
 
 __version__ = "0.1.0"
-__all__ = ["create_model", "list_models", "register_model"]
+__all__ = ["DepthCompletionModule", "create_model", "list_models", "register_model"]

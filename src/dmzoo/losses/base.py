@@ -1,0 +1,129 @@
+"""Shared input checks, validity mask and reduction for every dmzoo depth loss.
+
+Conventions (the same for all losses):
+
+* ``log_pred``: (B, 1, H, W) natural log of predicted depth in metres (the model's output).
+* ``gt``: (B, 1, H, W) ground-truth depth in metres. A pixel is valid where ``gt > 0`` and
+  ``gt`` is finite, and, when a ``mask`` of the same shape is given, where ``mask`` is True
+  (bool) or > 0 (numeric).
+* Reduction: each image's loss is taken over its own valid pixels; the batch loss is the mean
+  over the images that have at least one valid pixel, so an image with few valid pixels weighs
+  as much as a dense one. A batch without any valid pixel gives exactly 0 with a zero gradient
+  that is still connected to ``log_pred``'s graph (never NaN), so such a batch is harmless in a
+  training loop.
+* Invalid pixels never reach the arithmetic: they are replaced by neutral values before any
+  ``exp``/``log``, so NaN or inf in ``log_pred`` or ``gt`` at invalid pixels cannot leak into
+  the value or the gradient.
+* Losses are computed in at least float32 (half and bfloat16 inputs from autocast are upcast).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ["DepthLoss", "LossInputs", "prepare_inputs", "reduce_over_images"]
+
+
+@dataclass(frozen=True)
+class LossInputs:
+    """Flattened, sanitised loss inputs, one row per image.
+
+    ``log_pred``, ``gt`` (metres) and ``log_gt`` are (B, P) with P = C*H*W. At invalid pixels
+    ``log_pred`` and ``log_gt`` are exactly 0 and ``gt`` exactly 1, so every residual below is
+    exactly 0 there. ``valid`` is (B, P) bool, ``count`` (B,) the number of valid pixels per
+    image (in the loss dtype).
+    """
+
+    log_pred: Tensor
+    gt: Tensor
+    log_gt: Tensor
+    valid: Tensor
+    count: Tensor
+
+    @property
+    def log_residual(self) -> Tensor:
+        """``log_pred - log(gt)``, 0 at invalid pixels."""
+        return self.log_pred - self.log_gt
+
+    @property
+    def depth_residual(self) -> Tensor:
+        """``exp(log_pred) - gt`` in metres, 0 at invalid pixels."""
+        return torch.exp(self.log_pred) - self.gt
+
+
+def _check_shapes(log_pred: Tensor, gt: Tensor, mask: Tensor | None) -> None:
+    for field, tensor in (("log_pred", log_pred), ("gt", gt), ("mask", mask)):
+        if tensor is not None and not isinstance(tensor, Tensor):
+            raise ValueError(f"{field} must be a torch.Tensor, got {type(tensor).__name__}.")
+    if log_pred.ndim != 4 or log_pred.shape[1] != 1:
+        raise ValueError(
+            f"log_pred must be (B, 1, H, W) log depth, got shape {tuple(log_pred.shape)}; "
+            f"add the batch/channel axes (e.g. x[None] or x.unsqueeze(1))."
+        )
+    if gt.shape != log_pred.shape:
+        raise ValueError(
+            f"gt shape {tuple(gt.shape)} does not match log_pred shape {tuple(log_pred.shape)}; "
+            f"both must be (B, 1, H, W) at the same resolution."
+        )
+    if mask is not None and mask.shape != log_pred.shape:
+        raise ValueError(
+            f"mask shape {tuple(mask.shape)} does not match log_pred shape "
+            f"{tuple(log_pred.shape)}; the mask must be (B, 1, H, W) like the prediction."
+        )
+    if not log_pred.is_floating_point():
+        raise ValueError(f"log_pred must be a floating-point tensor, got dtype {log_pred.dtype}.")
+    if not gt.is_floating_point():
+        raise ValueError(
+            f"gt must be a floating-point tensor of depth in metres, got dtype {gt.dtype}; "
+            f"convert raw sensor units first (e.g. uint16 / 4000 for Matterport PNGs)."
+        )
+
+
+def prepare_inputs(log_pred: Tensor, gt: Tensor, mask: Tensor | None = None) -> LossInputs:
+    """Validate shapes, build the validity mask and sanitise invalid pixels (see module doc)."""
+    _check_shapes(log_pred, gt, mask)
+    dtype = torch.promote_types(log_pred.dtype, torch.float32)
+    batch = log_pred.shape[0]
+    log_pred = log_pred.to(dtype).reshape(batch, -1)
+    gt = gt.to(dtype).reshape(batch, -1)
+    valid = (gt > 0) & torch.isfinite(gt)
+    if mask is not None:
+        mask = mask.reshape(batch, -1)
+        valid = valid & (mask if mask.dtype == torch.bool else mask > 0)
+    safe_log_pred = torch.where(valid, log_pred, 0.0)
+    safe_gt = torch.where(valid, gt, 1.0)
+    return LossInputs(
+        safe_log_pred, safe_gt, torch.log(safe_gt), valid, valid.sum(dim=1).to(dtype)
+    )
+
+
+def reduce_over_images(per_image: Tensor, count: Tensor) -> Tensor:
+    """Mean of ``per_image`` (B,) over images with ``count > 0``; 0 (graph-connected) if none."""
+    has_valid = (count > 0).to(per_image.dtype)
+    return (per_image * has_valid).sum() / has_valid.sum().clamp(min=1)
+
+
+class DepthLoss(nn.Module):
+    """Base class: ``forward(log_pred, gt, mask=None) -> scalar`` with the shared reduction.
+
+    Subclasses implement :meth:`per_image` on sanitised :class:`LossInputs` and must return 0
+    for an image without valid pixels. ``scale_invariant`` tells whether the loss ignores a
+    constant added to ``log_pred`` (i.e. the global scale of the predicted depth).
+    """
+
+    scale_invariant: bool = False
+
+    def per_image(self, inputs: LossInputs) -> Tensor:
+        """Loss of each image over its valid pixels, shape (B,)."""
+        raise NotImplementedError(f"{type(self).__name__} must implement per_image().")
+
+    def forward(self, log_pred: Tensor, gt: Tensor, mask: Tensor | None = None) -> Tensor:
+        """Scalar loss of log depth ``log_pred`` against ``gt`` in metres (see module doc)."""
+        inputs = prepare_inputs(log_pred, gt, mask)
+        return reduce_over_images(self.per_image(inputs), inputs.count)
+
+    def extra_repr(self) -> str:
+        return f"scale_invariant={self.scale_invariant}"

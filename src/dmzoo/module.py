@@ -1,0 +1,120 @@
+"""``DepthCompletionModule``: the Lightning system that trains and evaluates any zoo model."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+
+from dmzoo.losses import align_median_log_depth, build_loss
+from dmzoo.metrics import build_metrics
+from dmzoo.models import create_model
+
+
+class DepthCompletionModule(L.LightningModule):
+    """Trains a registered dmzoo model with a named loss and logs the paper's metrics.
+
+    Args:
+        model: registered model name (``dmzoo.list_models()``), e.g. ``dm_lrn_b4``.
+        loss: a loss name (``dmzoo.losses.list_losses()``) or a weighted mapping such as
+            ``{"pairwise_log_l1": 1.0, "log_l1": 0.1}``.
+        lr, betas, weight_decay: Adam's settings; the paper uses 1e-4, (0.9, 0.999) and none.
+        pretrained: encoder weights: ``False``, ``True`` (ImageNet via timm) or a local file. Not
+            reapplied by :meth:`load_from_checkpoint`, whose weights come from the checkpoint.
+        model_kwargs: constructor overrides of the model (e.g. ``{"decoder_width": 128}``).
+        align_median: at validation, test and prediction, shift each log prediction so its
+            median over the valid sensor pixels equals the sensor's (no ground truth used). Pins
+            the global scale that pairwise losses leave free.
+        metrics: ``"indoor"`` or ``"kitti"``; ``None`` takes the DataModule's ``metric_kind``
+            (``"indoor"`` when it has none).
+        channels_last: keep the model's weights in channels-last memory format, which is about
+            1.5x faster on CPUs and on tensor-core GPUs (DESIGN.md section 7).
+    """
+
+    def __init__(self, model: str = "dm_lrn_b0", loss: str | Mapping[str, Any] = "log_l1",
+                 lr: float = 1e-4, betas: tuple[float, float] = (0.9, 0.999),
+                 weight_decay: float = 0.0, pretrained: bool | str = False,
+                 model_kwargs: Mapping[str, Any] | None = None, align_median: bool = False,
+                 metrics: str | None = None, channels_last: bool = False) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.model = create_model(model, pretrained=pretrained, **dict(model_kwargs or {}))
+        if channels_last:
+            self.model.to(memory_format=torch.channels_last)
+        self.loss = build_loss(dict(loss) if isinstance(loss, Mapping) else loss)
+        self.metric_kind: str | None = metrics
+        self.val_metrics = self.test_metrics = None
+
+    @classmethod
+    def load_from_checkpoint(cls, checkpoint_path: str | Path, **kwargs: Any) -> DepthCompletionModule:
+        """Rebuild the module from a checkpoint; encoder weights are not fetched again."""
+        kwargs.setdefault("pretrained", False)
+        return super().load_from_checkpoint(checkpoint_path, **kwargs)
+
+    # ----------------------------------------------------------------------------- set-up
+    def setup(self, stage: str) -> None:
+        if self.metric_kind is None:
+            datamodule = getattr(self.trainer, "datamodule", None) if self._trainer else None
+            self.metric_kind = getattr(datamodule, "metric_kind", "indoor")
+        if self.val_metrics is None:
+            self.val_metrics = build_metrics(self.metric_kind)
+            self.test_metrics = build_metrics(self.metric_kind)
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam(self.model.parameters(), lr=self.hparams.lr,
+                                betas=tuple(self.hparams.betas),
+                                weight_decay=self.hparams.weight_decay)
+
+    # ---------------------------------------------------------------------------- forward
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor,
+                mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Log depth (N x 1 x H x W) from RGB in [0, 1] and sensor depth in metres."""
+        return self.model(rgb, depth, mask)
+
+    def infer(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """Log depth as used for evaluation and prediction (median-aligned if configured)."""
+        log_depth = self.model(rgb, depth)
+        if self.hparams.align_median:
+            log_depth = align_median_log_depth(log_depth, depth)
+        return log_depth
+
+    # -------------------------------------------------------------------------- the loops
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        log_pred = self.model(batch["rgb"], batch["depth"])
+        total, terms = self.loss(log_pred, batch["gt"])
+        size = batch["rgb"].shape[0]
+        self.log("train/loss", total, prog_bar=True, batch_size=size)
+        if len(terms) > 1:
+            self.log_dict({f"train/{k}": v for k, v in terms.items()}, prog_bar=True,
+                          batch_size=size)
+        return total
+
+    def _evaluate(self, batch: dict[str, Any], stage: str, metrics) -> None:
+        log_pred = self.infer(batch["rgb"], batch["depth"])
+        total, _ = self.loss(log_pred, batch["gt"])
+        self.log(f"{stage}/loss", total, batch_size=batch["rgb"].shape[0], sync_dist=True)
+        metrics.update(log_pred.float().exp(), batch["gt"])
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self._evaluate(batch, "val", self.val_metrics)
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self._evaluate(batch, "test", self.test_metrics)
+
+    def _log_metrics(self, stage: str, metrics) -> None:
+        values = metrics.compute()
+        self.log_dict({f"{stage}/{k}": v for k, v in values.items()},
+                      prog_bar=False)
+        metrics.reset()
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_metrics("val", self.val_metrics)
+
+    def on_test_epoch_end(self) -> None:
+        self._log_metrics("test", self.test_metrics)
+
+    def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, Any]:
+        """``{"depth": completed depth in metres (N x 1 x H x W), "name": sample ids}``."""
+        return {"depth": self.infer(batch["rgb"], batch["depth"]).exp(), "name": batch.get("name")}

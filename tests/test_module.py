@@ -1,0 +1,90 @@
+"""DepthCompletionModule: training on the sample, metrics, checkpoint round trip."""
+import lightning as L
+import pytest
+import torch
+
+from dmzoo import DepthCompletionModule
+from dmzoo.data.sample import MotorcycleDataModule
+
+
+def trainer(tmp_path, **kwargs):
+    kwargs.setdefault("max_epochs", 2)
+    return L.Trainer(accelerator="cpu", devices=1, default_root_dir=tmp_path, logger=False,
+                     enable_progress_bar=False, enable_model_summary=False,
+                     num_sanity_val_steps=0, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def datamodule():
+    return MotorcycleDataModule(crop_size=(64, 96), batch_size=4, samples_per_epoch=16,
+                                eval_views=1)
+
+
+def fixed_batch(dm):
+    item = dm.val_dataloader().dataset[0]
+    return {k: v[None, :, :128, :128] for k, v in item.items() if k != "name"}
+
+
+def test_two_epochs_lower_the_training_loss(tmp_path, datamodule):
+    L.seed_everything(0)
+    module = DepthCompletionModule(model="dm_lrn_b0", loss="log_l1", lr=1e-3)
+    batch = fixed_batch(datamodule)
+
+    def loss():
+        module.eval()
+        with torch.no_grad():
+            value = float(module.loss(module(batch["rgb"], batch["depth"]), batch["gt"])[0])
+        module.train()
+        return value
+
+    before = loss()
+    trainer(tmp_path, limit_val_batches=0).fit(module, datamodule)
+    after = loss()
+    assert after < 0.5 * before, (before, after)
+
+
+def test_validation_logs_the_indoor_metrics_and_checkpoint_round_trip(tmp_path, datamodule):
+    L.seed_everything(0)
+    module = DepthCompletionModule(model="lrn_b0", loss={"log_l1": 1.0, "l1": 0.5}, lr=1e-3)
+    t = trainer(tmp_path, max_epochs=1, limit_train_batches=2)
+    t.fit(module, datamodule)
+    logged = t.callback_metrics
+    for key in ("val/rmse", "val/mae", "val/rmse_masked", "val/mae_masked", "val/delta_1.05",
+                "val/delta_1.25^3", "val/rel", "val/ssim", "train/log_l1", "train/l1"):
+        assert key in logged, key
+    assert float(logged["val/rmse"]) > 0
+    path = tmp_path / "round_trip.ckpt"
+    t.save_checkpoint(path)
+    restored = DepthCompletionModule.load_from_checkpoint(path)
+    assert restored.hparams.model == "lrn_b0" and restored.hparams.loss == {"log_l1": 1.0, "l1": 0.5}
+    batch = fixed_batch(datamodule)
+    module.eval(), restored.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(restored(batch["rgb"], batch["depth"]),
+                                   module(batch["rgb"], batch["depth"]), rtol=0, atol=0)
+
+
+def test_test_metrics_are_deterministic(tmp_path, datamodule):
+    L.seed_everything(0)
+    module = DepthCompletionModule(model="lrn_b0")
+    first = trainer(tmp_path).test(module, datamodule, verbose=False)
+    second = trainer(tmp_path).test(module, datamodule, verbose=False)
+    assert first == second and "test/rmse" in first[0]
+
+
+def test_median_alignment_uses_the_sensor_scale(datamodule):
+    module = DepthCompletionModule(model="lrn_b0", align_median=True).eval()
+    batch = fixed_batch(datamodule)
+    with torch.no_grad():
+        log_depth = module.infer(batch["rgb"], batch["depth"])
+    valid = batch["depth"] > 0
+    assert float(log_depth[valid].median()) == pytest.approx(
+        float(batch["depth"][valid].log().median()), abs=5e-3)
+
+
+def test_predict_step_returns_metres(datamodule):
+    module = DepthCompletionModule(model="lrn_b0").eval()
+    batch = fixed_batch(datamodule)
+    with torch.no_grad():
+        out = module.predict_step(batch, 0)
+        torch.testing.assert_close(out["depth"], module(batch["rgb"], batch["depth"]).exp())

@@ -1,0 +1,73 @@
+"""The embedded Middlebury sample and its DataModule."""
+import numpy as np
+import pytest
+import torch
+from skimage.data import stereo_motorcycle
+
+from dmzoo.baselines import nearest_fill
+from dmzoo.data.sample import MotorcycleDataModule, load_motorcycle
+
+
+def test_depth_follows_the_calibration():
+    rgb, depth = load_motorcycle()
+    _, _, disparity = stereo_motorcycle()
+    assert rgb.shape == (500, 741, 3) and rgb.dtype == np.uint8
+    assert depth.shape == (500, 741) and depth.dtype == np.float32
+    y, x = 250, 370
+    assert np.isfinite(disparity[y, x])
+    # DESIGN.md: depth = baseline * focal / (disparity + doffs), 193.001 mm, 994.978 px, 31.086 px.
+    assert depth[y, x] == pytest.approx(193.001 * 994.978 / (disparity[y, x] + 31.086) / 1000, rel=1e-6)
+    np.testing.assert_array_equal(depth == 0, ~np.isfinite(disparity))
+    assert 2.0 < depth[depth > 0].min() and depth.max() < 5.1
+
+
+def test_regions_do_not_overlap_and_eval_is_fixed():
+    dm = MotorcycleDataModule(crop_size=(64, 80), eval_views=2, emulator="felzenszwalb")
+    train_rgb, _ = dm.train_region
+    eval_rgb, _ = dm.eval_region
+    assert train_rgb.shape[1] + dm.hparams.gap == dm.split_column
+    assert train_rgb.shape[1] + dm.hparams.gap + eval_rgb.shape[1] == 741
+    a, b = dm.val_dataloader().dataset[1], MotorcycleDataModule(eval_views=2).val_dataloader().dataset[1]
+    torch.testing.assert_close(a["depth"], b["depth"], rtol=0, atol=0)
+    assert a["depth"].shape == (1, 500, 741 - dm.split_column)
+    # The validation and test corruptions differ from each other, and differ between views.
+    test_item = dm.test_dataloader().dataset[1]
+    assert not torch.equal(a["depth"], test_item["depth"])
+    assert not torch.equal(a["depth"], dm.val_dataloader().dataset[0]["depth"])
+    # The emulated sensor only removes ground truth: where it has a value, it is the truth.
+    seen = a["depth"] > 0
+    torch.testing.assert_close(a["depth"][seen], a["gt"][seen])
+    assert 0.2 < seen.float().mean() < (a["gt"] > 0).float().mean()
+
+
+def test_training_items_are_fresh_crops_in_the_batch_convention():
+    torch.manual_seed(0)
+    dm = MotorcycleDataModule(crop_size=(64, 80), batch_size=3, samples_per_epoch=6)
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["rgb"].shape == (3, 3, 64, 80) and batch["rgb"].dtype == torch.float32
+    assert 0 <= batch["rgb"].min() and batch["rgb"].max() <= 1
+    assert batch["depth"].shape == batch["gt"].shape == (3, 1, 64, 80)
+    assert len(batch["name"]) == 3
+    ds = dm.train_dataloader().dataset
+    first, second = ds[0], ds[0]
+    assert first["name"] != second["name"] or not torch.equal(first["depth"], second["depth"])
+
+
+def test_too_large_crop_is_rejected():
+    dm = MotorcycleDataModule(crop_size=(600, 80))
+    with pytest.raises(ValueError, match="crop_size .* is larger than the motorcycle-train region"):
+        dm.train_dataloader()
+
+
+def test_nearest_fill_takes_the_closest_valid_pixel():
+    depth = np.array([[0, 0, 3.0, 0],
+                      [1.0, 0, 0, 0],
+                      [0, 0, 0, 2.0]], np.float32)
+    expected = np.array([[1.0, 3.0, 3.0, 3.0],
+                         [1.0, 1.0, 3.0, 2.0],
+                         [1.0, 1.0, 2.0, 2.0]], np.float32)
+    np.testing.assert_array_equal(nearest_fill(depth), expected)
+    batch = torch.from_numpy(np.stack([depth, np.zeros_like(depth)]))[:, None]
+    filled = nearest_fill(batch)
+    np.testing.assert_array_equal(filled[0, 0].numpy(), expected)
+    assert (filled[1] == 0).all()
