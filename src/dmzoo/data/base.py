@@ -1,0 +1,484 @@
+"""Shared machinery of the dataset DataModules: frame sources, input modes, the Dataset, loaders.
+
+Items and batches
+-----------------
+Every dataset yields dicts with these keys (a batch adds the leading B axis; ``name`` becomes a
+list):
+
+``rgb``    float32 (3, H, W), colour in [0, 1].
+``depth``  float32 (1, H, W), the model's input depth in metres; 0 = no reading.
+``gt``     float32 (1, H, W), the target depth in metres; 0 = invalid. In the paper's
+           no-ground-truth mode (``emulate_from_sensor``) this is the real sensor depth.
+``name``   str, the frame's id inside its dataset (e.g. ``house/uuid_d1_2``).
+
+Input modes (``input_mode`` for training, ``eval_input_mode`` for val/test/predict)
+-----------------------------------------------------------------------------------
+``"sensor"``               input = the real sensor depth, target = the ground truth.
+``"emulate_from_gt"``      input = an emulated sensor made from the ground truth, target = gt.
+``"emulate_from_sensor"``  input = an emulated sensor made from the real sensor depth, target =
+                           the real sensor depth (the paper's strategy for data without dense
+                           ground truth: the network learns to fill the emulated holes).
+
+Emulated holes come from :mod:`dmzoo.data.sampling` (``emulator`` is a name for
+``build_emulator`` plus ``emulator_kwargs``, or any callable with the emulator signature). The
+training split draws a fresh corruption on every visit of a frame; val/test/predict draw
+``seeded_rng(seed, index)``, so an evaluation sees the same corruption on every run.
+
+Per frame the order is: read (dataset-specific crop/resize to its working resolution) -> build
+input and target for the mode (emulation sees the unaugmented frame, so the segmentation cache
+keyed by the frame's file stays valid) -> optional crop -> training augmentation -> tensors.
+"""
+from __future__ import annotations
+
+import abc
+import math
+import os
+from collections.abc import Callable, Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from dmzoo.data.augment import AugmentationConfig, CropAnchor, JointAugmentation, crop_origin
+from dmzoo.data.io import DataError, require_dir
+
+InputMode = Literal["sensor", "emulate_from_gt", "emulate_from_sensor"]
+INPUT_MODES: tuple[str, ...] = ("sensor", "emulate_from_gt", "emulate_from_sensor")
+MetricKind = Literal["indoor", "kitti"]
+Split = Literal["train", "val", "test", "predict"]
+Emulator = Callable[..., np.ndarray]
+"""``emulator(rgb HxWx3 uint8, depth HxW float32 metres, rng, key=None) -> HxW float32``."""
+
+MAX_LISTED_PROBLEMS = 5
+
+
+@dataclass
+class RawSample:
+    """One frame as read from disk, at the dataset's working resolution.
+
+    ``rgb`` (H, W, 3) uint8; ``sensor`` and ``gt`` (H, W) float32 metres with 0 = missing, or
+    None when the dataset has no such map; ``key`` identifies the frame for caches (its file).
+    """
+
+    name: str
+    rgb: np.ndarray
+    sensor: np.ndarray | None
+    gt: np.ndarray | None
+    key: Hashable
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A defect found while indexing or reading a dataset, tied to the file it concerns."""
+
+    path: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}" if self.path else self.message
+
+
+class FrameSource(abc.ABC):
+    """An indexed list of the frames of one split.
+
+    ``has_sensor`` / ``has_gt`` say whether :meth:`load` returns real sensor depth and ground
+    truth. :meth:`load` raises :class:`~dmzoo.data.io.DataError` naming the file on any defect.
+    Implementations must be picklable (open file handles lazily, per process).
+    """
+
+    has_sensor: bool = True
+    has_gt: bool = True
+
+    @abc.abstractmethod
+    def __len__(self) -> int: ...
+
+    @abc.abstractmethod
+    def name(self, index: int) -> str:
+        """The id of frame ``index`` (without reading it)."""
+
+    @abc.abstractmethod
+    def load(self, index: int) -> RawSample:
+        """Read frame ``index``."""
+
+
+class FrameListSource(FrameSource):
+    """A :class:`FrameSource` over a list of per-frame records that each have a ``name``."""
+
+    def __init__(self, frames: Sequence[Any]) -> None:
+        self.frames = list(frames)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def name(self, index: int) -> str:
+        return self.frames[index].name
+
+
+@dataclass
+class Discovery:
+    """The result of indexing one split: the frames found and what was wrong on the way."""
+
+    source: FrameSource
+    problems: list[Problem] = field(default_factory=list)
+
+
+def resolve_emulator(emulator: str | Emulator, emulator_kwargs: Mapping[str, Any] | None) -> Emulator:
+    """Turn an emulator name (+ kwargs) into the callable, or check a given callable."""
+    kwargs = dict(emulator_kwargs or {})
+    if callable(emulator):
+        if kwargs:
+            raise ValueError("emulator_kwargs are only used with an emulator name; got a callable "
+                             f"emulator together with emulator_kwargs={kwargs}. Bind them into the "
+                             "callable or pass the emulator by name")
+        return emulator
+    if not isinstance(emulator, str):
+        raise ValueError(f"emulator must be a name for dmzoo.data.sampling.build_emulator or a "
+                         f"callable, got {type(emulator).__name__}")
+    from dmzoo.data.sampling import build_emulator
+
+    return build_emulator(emulator, **kwargs)
+
+
+def check_input_mode(mode: str, field_name: str = "input_mode") -> str:
+    """Validate an input mode name."""
+    if mode not in INPUT_MODES:
+        raise ValueError(f"{field_name} must be one of {', '.join(map(repr, INPUT_MODES))}, got {mode!r}")
+    return mode
+
+
+class DepthCompletionDataset(Dataset):
+    """Turns a :class:`FrameSource` into training or evaluation items (see the module doc).
+
+    Args:
+        source: the frames.
+        input_mode: how input and target depth are formed.
+        emulator: the sensor emulator; required for the ``emulate_*`` modes.
+        train: True draws fresh corruptions/crops/augmentations; False uses
+            ``seeded_rng(seed, index)`` and centred crops, no augmentation.
+        seed: the evaluation seed (and a component of the training streams).
+        augmentation: training augmentation (ignored when ``train`` is False); None = off.
+        crop: (height, width) crop applied after emulation, or None.
+        crop_anchor: where the crop sits (see :func:`~dmzoo.data.augment.crop_origin`).
+        require_gt: False lets ``"sensor"`` mode run on frames without ground truth (prediction
+            on benchmark test sets); their ``gt`` is all zeros (invalid).
+        dataset_name: used in error messages.
+    """
+
+    def __init__(self, source: FrameSource, *, input_mode: str, emulator: Emulator | None, train: bool,
+                 seed: int = 0, augmentation: AugmentationConfig | None = None,
+                 crop: tuple[int, int] | None = None, crop_anchor: CropAnchor = "random",
+                 require_gt: bool = True, dataset_name: str = "dataset") -> None:
+        check_input_mode(input_mode)
+        if input_mode in ("sensor", "emulate_from_sensor") and not source.has_sensor:
+            hint = "use input_mode='emulate_from_gt'" if source.has_gt else "this split cannot be used"
+            raise ValueError(f"{dataset_name} has no real sensor depth, so input_mode={input_mode!r} "
+                             f"is impossible; {hint}")
+        needs_gt = input_mode == "emulate_from_gt" or (input_mode == "sensor" and require_gt)
+        if needs_gt and not source.has_gt:
+            raise ValueError(f"{dataset_name} has no ground truth here, so input_mode={input_mode!r} "
+                             "is impossible; use input_mode='emulate_from_sensor' (the paper's "
+                             "no-ground-truth training: the sensor depth becomes the target)")
+        if input_mode.startswith("emulate") and emulator is None:
+            raise ValueError(f"input_mode={input_mode!r} needs an emulator")
+        self.source = source
+        self.input_mode = input_mode
+        self.emulator = emulator
+        self.train = train
+        self.seed = int(seed)
+        self.crop = tuple(crop) if crop is not None else None
+        self.crop_anchor = crop_anchor
+        self.augmentation = JointAugmentation(augmentation) if (train and augmentation) else None
+        self._rng: np.random.Generator | None = None
+        self._rng_pid: int | None = None
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_rng"], state["_rng_pid"] = None, None  # each process starts its own stream
+        return state
+
+    def _training_rng(self) -> np.random.Generator:
+        """This process's training stream, created on first use in each (worker) process.
+
+        ``torch.initial_seed()`` differs per DataLoader worker and per epoch (non-persistent
+        workers), and the stream keeps advancing inside a process, so every visit of a frame
+        draws anew; ``lightning.seed_everything`` makes the whole run reproducible.
+        """
+        pid = os.getpid()
+        if self._rng is None or self._rng_pid != pid:
+            sequence = np.random.SeedSequence([self.seed, torch.initial_seed()])
+            self._rng = np.random.default_rng(sequence)
+            if self.augmentation is not None:
+                self.augmentation.reseed(int(sequence.generate_state(1)[0]))
+            self._rng_pid = pid
+        return self._rng
+
+    def _input_and_target(self, raw: RawSample, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        if self.input_mode == "sensor":
+            target = raw.gt if raw.gt is not None else np.zeros(raw.rgb.shape[:2], np.float32)
+            return raw.sensor, target
+        source = raw.gt if self.input_mode == "emulate_from_gt" else raw.sensor
+        emulated = self.emulator(raw.rgb, source, rng, key=raw.key)
+        emulated = np.asarray(emulated, dtype=np.float32)
+        if emulated.shape != source.shape:
+            raise ValueError(f"emulator returned shape {emulated.shape} for depth of shape "
+                             f"{source.shape} (frame {raw.name})")
+        return emulated, source
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        raw = self.source.load(index)
+        rng = self._training_rng() if self.train else _evaluation_rng(self.seed, index)
+        depth, target = self._input_and_target(raw, rng)
+        rgb = raw.rgb
+        if self.crop is not None:
+            try:
+                row, col = crop_origin(rgb.shape[:2], self.crop, self.crop_anchor,
+                                       rng if self.train else None)
+            except ValueError as error:
+                raise DataError(f"{raw.key}: {error}; lower the crop size") from error
+            rows, cols = slice(row, row + self.crop[0]), slice(col, col + self.crop[1])
+            rgb, depth, target = rgb[rows, cols], depth[rows, cols], target[rows, cols]
+        if self.augmentation is not None:
+            rgb, depth, target = self.augmentation(np.ascontiguousarray(rgb), np.ascontiguousarray(depth),
+                                                   np.ascontiguousarray(target))
+        return {"rgb": rgb_to_tensor(rgb),
+                "depth": torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None],
+                "gt": torch.from_numpy(np.ascontiguousarray(target, dtype=np.float32))[None],
+                "name": raw.name}
+
+
+def collate_batch(items: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Stack items into a batch: tensors along a new axis 0, ``name`` as a list of str.
+
+    Equal to ``torch.utils.data.default_collate`` for these items, but stacks in NumPy: with
+    ``num_workers=0`` torch's multi-threaded ``stack`` was 10-30x slower on a busy CPU.
+    """
+    batch: dict[str, Any] = {}
+    for key in items[0]:
+        values = [item[key] for item in items]
+        if isinstance(values[0], torch.Tensor):
+            batch[key] = torch.from_numpy(np.stack([value.numpy() for value in values]))
+        else:
+            batch[key] = values
+    return batch
+
+
+def rgb_to_tensor(rgb: np.ndarray) -> torch.Tensor:
+    """(H, W, 3) uint8 -> (3, H, W) float32 in [0, 1].
+
+    Converted in NumPy: in the main process (``num_workers=0``) a torch element-wise op would
+    start its intra-op thread pool for every image, which costs ~10x more on a busy CPU.
+    """
+    out = np.empty((3, *rgb.shape[:2]), np.float32)
+    np.divide(rgb.transpose(2, 0, 1), np.float32(255.0), out=out)
+    return torch.from_numpy(out)
+
+
+def _evaluation_rng(seed: int, index: int) -> np.random.Generator:
+    from dmzoo.data.sampling import seeded_rng
+
+    return seeded_rng(seed, index)
+
+
+def holdout_indices(count: int, fraction: float) -> list[int]:
+    """Positions held out from ``count`` sorted items: ``round(count * fraction)``, evenly spread.
+
+    Position ``i`` is held out when ``floor((i + 1) * f + 1/2) > floor(i * f + 1/2)``
+    (f = fraction): for f = 0.2 every fifth item, starting with the third (2, 7, 12, ...); a
+    small folder with f = 0.1 still holds out one item from 5 items up. Deterministic, no seed.
+    """
+    if not 0.0 <= fraction < 1.0:
+        raise ValueError(f"holdout fraction must be in [0, 1), got {fraction}")
+    return [i for i in range(count)
+            if math.floor((i + 1) * fraction + 0.5 + 1e-9) > math.floor(i * fraction + 0.5 + 1e-9)]
+
+
+class DepthDataModule(L.LightningDataModule):
+    """Base of all dataset DataModules: modes, emulation, augmentation and loaders.
+
+    Subclasses set ``dataset_name`` and ``metric_kind`` and implement :meth:`discover`.
+
+    Args:
+        root: the dataset folder; it must exist.
+        input_mode: input/target mode for training (see the module doc).
+        eval_input_mode: mode for val/test/predict; None = same as ``input_mode``.
+        emulator: emulator name for ``dmzoo.data.sampling.build_emulator`` or a callable.
+        emulator_kwargs: keyword arguments for ``build_emulator``.
+        augment: True = default :class:`AugmentationConfig`, False = off, or a config.
+        train_crop: (H, W) crop of training frames, or None.
+        eval_crop: (H, W) crop of val/test/predict frames (centred or bottom), or None.
+        crop_anchor: ``"bottom"``, ``"center"`` or ``"random"`` (random only when training).
+        batch_size: training batch size. eval_batch_size: val/test/predict (None = batch_size).
+        num_workers, pin_memory: DataLoader settings.
+        persistent_workers: keep workers between epochs; only applied when num_workers > 0.
+        seed: seed of the evaluation corruption (``seeded_rng(seed, index)``).
+        drop_last: drop the last incomplete training batch (BatchNorm dislikes batches of 1).
+    """
+
+    dataset_name: ClassVar[str] = "dataset"
+    metric_kind: ClassVar[MetricKind] = "indoor"
+    cli_name: ClassVar[str] = "dataset"
+    """The name ``dmzoo verify-data`` knows this dataset by."""
+
+    def __init__(self, root: str | os.PathLike, *, input_mode: InputMode = "sensor",
+                 eval_input_mode: InputMode | None = None, emulator: str | Emulator = "felzenszwalb",
+                 emulator_kwargs: Mapping[str, Any] | None = None,
+                 augment: bool | AugmentationConfig = True, train_crop: Sequence[int] | None = None,
+                 eval_crop: Sequence[int] | None = None, crop_anchor: CropAnchor = "random",
+                 batch_size: int = 8, eval_batch_size: int | None = None, num_workers: int = 0,
+                 pin_memory: bool = False, persistent_workers: bool = True, seed: int = 0,
+                 drop_last: bool = True) -> None:
+        super().__init__()
+        # Records the subclass's constructor arguments too (Lightning walks the __init__ frames),
+        # so checkpoints and CLI configs say which data a model was trained on.
+        self.save_hyperparameters()
+        self.root = require_dir(root, f"{self.dataset_name} root",
+                                f"pass the folder that holds the {self.dataset_name} data")
+        self.input_mode = check_input_mode(input_mode)
+        self.eval_input_mode = check_input_mode(eval_input_mode or input_mode, "eval_input_mode")
+        if callable(emulator) and emulator_kwargs:
+            raise ValueError("emulator_kwargs are only used with an emulator name; got a callable emulator "
+                             f"together with emulator_kwargs={dict(emulator_kwargs)}. Bind them into the "
+                             "callable or pass the emulator by name")
+        self.emulator_spec = emulator
+        self.emulator_kwargs = dict(emulator_kwargs or {})
+        if augment is True:
+            augment = AugmentationConfig()
+        if augment is not False and not isinstance(augment, AugmentationConfig):
+            raise ValueError(f"augment must be True, False or an AugmentationConfig, got {augment!r}")
+        self.augmentation: AugmentationConfig | None = augment or None
+        self.train_crop = _check_size(train_crop, "train_crop")
+        self.eval_crop = _check_size(eval_crop, "eval_crop")
+        if crop_anchor not in ("bottom", "center", "random"):
+            raise ValueError(f"crop_anchor must be 'bottom', 'center' or 'random', got {crop_anchor!r}")
+        self.crop_anchor = crop_anchor
+        for name, value in (("batch_size", batch_size), ("eval_batch_size", eval_batch_size or 1)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be >= 1, got {value}")
+        if num_workers < 0:
+            raise ValueError(f"num_workers must be >= 0, got {num_workers}")
+        if seed < 0:
+            raise ValueError(f"seed must be a non-negative integer (seeded_rng needs one), got {seed}")
+        self.batch_size = int(batch_size)
+        self.eval_batch_size = int(eval_batch_size or batch_size)
+        self.num_workers = int(num_workers)
+        self.pin_memory = bool(pin_memory)
+        self.persistent_workers = bool(persistent_workers)
+        self.seed = int(seed)
+        self.drop_last = bool(drop_last)
+        self._emulator: Emulator | None = None
+        self.datasets: dict[str, DepthCompletionDataset] = {}
+
+    # --- to implement -------------------------------------------------------------------------
+    @abc.abstractmethod
+    def discover(self, split: Split) -> Discovery:
+        """Index the frames of ``split``; missing files become problems, not exceptions.
+
+        Raises :class:`DataError` only when the split cannot be indexed at all (e.g. a missing
+        split file).
+        """
+        raise NotImplementedError(f"{type(self).__name__} must implement discover(split)")
+
+    @property
+    def splits(self) -> tuple[str, ...]:
+        """The splits this DataModule serves (``dmzoo verify-data`` checks each)."""
+        return ("train", "val", "test")
+
+    def requires_gt(self, split: str) -> bool:
+        """Whether ``"sensor"`` mode needs ground truth on ``split`` (False for benchmark test sets)."""
+        return True
+
+    # --- shared ---------------------------------------------------------------------------------
+    def _check_modes_possible(self, *, has_sensor: bool, has_gt: bool) -> None:
+        """Reject, at construction, input modes the dataset's files cannot serve."""
+        for field_name, mode in (("input_mode", self.input_mode), ("eval_input_mode", self.eval_input_mode)):
+            if mode in ("sensor", "emulate_from_sensor") and not has_sensor:
+                raise ValueError(f"{self.dataset_name} has no real sensor depth, so {field_name}={mode!r} "
+                                 "is impossible; use 'emulate_from_gt'")
+            if mode in ("sensor", "emulate_from_gt") and not has_gt:
+                raise ValueError(f"{self.dataset_name} has no ground truth, so {field_name}={mode!r} is "
+                                 "impossible; use 'emulate_from_sensor' (sensor depth as the target)")
+
+    def mode_for(self, split: str) -> str:
+        """The input mode used on ``split``."""
+        return self.input_mode if split == "train" else self.eval_input_mode
+
+    @property
+    def emulator(self) -> Emulator:
+        """The resolved emulator (built on first use, so sensor-only runs never need it)."""
+        if self._emulator is None:
+            self._emulator = resolve_emulator(self.emulator_spec, self.emulator_kwargs)
+        return self._emulator
+
+    def build_dataset(self, split: Split) -> DepthCompletionDataset:
+        """Index ``split`` and wrap it; raises :class:`DataError` listing problems if any."""
+        discovery = self.discover(split)
+        raise_for_problems(discovery.problems, f"{type(self).__name__} split {split!r}",
+                           f"dmzoo verify-data {self.cli_name} {self.root}")
+        if len(discovery.source) == 0:
+            raise DataError(f"{self.root}: {type(self).__name__} found no frames for split {split!r}; "
+                            f"check the layout with `dmzoo verify-data {self.cli_name} {self.root}`")
+        mode = self.mode_for(split)
+        train = split == "train"
+        return DepthCompletionDataset(
+            discovery.source, input_mode=mode,
+            emulator=self.emulator if mode.startswith("emulate") else None, train=train,
+            seed=self.seed, augmentation=self.augmentation if train else None,
+            crop=self.train_crop if train else self.eval_crop, crop_anchor=self.crop_anchor,
+            require_gt=self.requires_gt(split), dataset_name=f"{self.dataset_name} ({split})")
+
+    def setup(self, stage: str | None = None) -> None:
+        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",),
+                  "predict": ("predict",), None: ("train", "val", "test")}[stage]
+        for split in wanted:
+            if split not in self.datasets:
+                self.datasets[split] = self.build_dataset(split)
+
+    def _dataset(self, split: Split) -> DepthCompletionDataset:
+        if split not in self.datasets:
+            self.datasets[split] = self.build_dataset(split)
+        return self.datasets[split]
+
+    def _loader(self, split: Split, *, shuffle: bool, batch_size: int, drop_last: bool) -> DataLoader:
+        dataset = self._dataset(split)
+        return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=self.num_workers,
+                          collate_fn=collate_batch, pin_memory=self.pin_memory,
+                          drop_last=drop_last and len(dataset) > batch_size,
+                          persistent_workers=self.persistent_workers and self.num_workers > 0)
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True, batch_size=self.batch_size, drop_last=self.drop_last)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False, batch_size=self.eval_batch_size, drop_last=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False, batch_size=self.eval_batch_size, drop_last=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader("predict", shuffle=False, batch_size=self.eval_batch_size, drop_last=False)
+
+
+def _check_size(size: Sequence[int] | None, field_name: str) -> tuple[int, int] | None:
+    if size is None:
+        return None
+    values = tuple(int(v) for v in size)
+    if len(values) != 2 or min(values) < 1:
+        raise ValueError(f"{field_name} must be (height, width) with positive ints, got {size!r}")
+    return values  # type: ignore[return-value]
+
+
+def raise_for_problems(problems: Sequence[Problem], context: str, verify_command: str) -> None:
+    """Raise one :class:`DataError` listing the first problems, or return if there are none."""
+    if not problems:
+        return
+    listed = "\n".join(f"  {problem}" for problem in problems[:MAX_LISTED_PROBLEMS])
+    more = f"\n  ... and {len(problems) - MAX_LISTED_PROBLEMS} more" if len(problems) > MAX_LISTED_PROBLEMS else ""
+    raise DataError(f"{context}: {len(problems)} problem(s) in the data:\n{listed}{more}\n"
+                    f"Fix or remove these files; `{verify_command}` prints a full report.")
+

@@ -1,0 +1,205 @@
+"""Robust readers and resizers for the dataset files.
+
+Every reader raises :class:`DataError` (a ``ValueError``) whose message starts with the file's path
+and says what was expected, so a broken frame in a 100k-frame dataset can be found and fixed.
+Depth readers return float32 metres with 0 meaning "no reading".
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+PathLike = str | os.PathLike
+
+DepthInterpolation = Literal["nearest", "bilinear"]
+
+
+class DataError(ValueError):
+    """A dataset file or folder is missing, unreadable or inconsistent; the message names it."""
+
+
+def _fail(path: PathLike, problem: str, fix: str | None = None) -> DataError:
+    message = f"{os.fspath(path)}: {problem}"
+    if fix:
+        message += f"; {fix}"
+    return DataError(message)
+
+
+def require_dir(path: PathLike, what: str, fix: str | None = None) -> Path:
+    """Return ``path`` as a Path, or raise naming it if it is not an existing directory."""
+    path = Path(path)
+    if not path.is_dir():
+        state = "is not a directory" if path.exists() else "does not exist"
+        raise _fail(path, f"{what} {state}", fix)
+    return path
+
+
+def require_file(path: PathLike, what: str, fix: str | None = None) -> Path:
+    """Return ``path`` as a Path, or raise naming it if it is not an existing file."""
+    path = Path(path)
+    if not path.is_file():
+        state = "is not a file" if path.exists() else "does not exist"
+        raise _fail(path, f"{what} {state}", fix)
+    return path
+
+
+def _open_image(path: PathLike) -> Image.Image:
+    """Open and fully decode an image with Pillow, which (unlike OpenCV) reports truncation."""
+    path = Path(path)
+    if not path.is_file():
+        raise _fail(path, "file does not exist")
+    try:
+        image = Image.open(path)
+        image.load()
+    except UnidentifiedImageError as error:
+        raise _fail(path, "not a readable image (unknown or corrupt format)",
+                    "re-extract or re-download this file") from error
+    except (OSError, SyntaxError, ValueError) as error:
+        raise _fail(path, f"corrupt or truncated image ({error})",
+                    "re-extract or re-download this file") from error
+    return image
+
+
+def read_rgb(path: PathLike) -> np.ndarray:
+    """Read a JPEG/PNG colour image as an (H, W, 3) uint8 RGB array.
+
+    Grey-scale and palette images are expanded to three channels; an alpha channel is dropped.
+    """
+    image = _open_image(path)
+    if image.mode not in ("RGB", "L", "P", "RGBA", "LA", "CMYK", "YCbCr"):
+        raise _fail(path, f"expected an 8-bit colour image, found Pillow mode {image.mode!r}",
+                    "store colour as 8-bit RGB JPEG or PNG")
+    if image.mode != "RGB":
+        image = image.convert("RGB")
+    return np.asarray(image, dtype=np.uint8)
+
+
+def read_depth_png(path: PathLike, scale: float) -> np.ndarray:
+    """Read a 16-bit single-channel PNG and return ``value / scale`` as float32 metres.
+
+    ``scale`` is the stored value of one metre: 4000 for Matterport3D (0.25 mm units), 1000 for
+    millimetres (ScanNet, most RGB-D cameras), 256 for KITTI. Stored 0 stays 0 (no reading).
+    An 8-bit PNG is rejected: it cannot hold metric depth and usually means a visualisation
+    was saved instead of the raw map.
+    """
+    if scale <= 0:
+        raise ValueError(f"depth scale must be positive (stored units per metre), got {scale}")
+    image = _open_image(path)
+    if image.mode in ("I;16", "I;16B", "I;16L"):
+        values = np.asarray(image, dtype=np.uint16)
+    elif image.mode == "I":
+        values = np.asarray(image)
+        if values.min() < 0 or values.max() > 65535:
+            raise _fail(path, f"expected 16-bit depth values in [0, 65535], found range "
+                              f"[{values.min()}, {values.max()}]")
+    else:
+        raise _fail(path, f"expected a 16-bit single-channel depth PNG, found Pillow mode "
+                          f"{image.mode!r}", "save depth as uint16 PNG (e.g. millimetres)")
+    return (values.astype(np.float32) / np.float32(scale)).astype(np.float32, copy=False)
+
+
+def read_depth_array(path: PathLike, scale: float) -> np.ndarray:
+    """Read a depth map from .npy or 16-bit/float TIFF, returning ``value / scale`` in metres."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        if not path.is_file():
+            raise _fail(path, "file does not exist")
+        try:
+            values = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, EOFError) as error:
+            raise _fail(path, f"not a readable .npy array ({error})") from error
+    elif suffix in (".tif", ".tiff"):
+        if not path.is_file():
+            raise _fail(path, "file does not exist")
+        values = cv2.imread(os.fspath(path), cv2.IMREAD_UNCHANGED)
+        if values is None:
+            raise _fail(path, "not a readable TIFF image")
+    elif suffix == ".png":
+        return read_depth_png(path, scale)
+    else:
+        raise _fail(path, f"unsupported depth file type {suffix!r}", "use .png, .tif, .tiff or .npy")
+    values = np.squeeze(values)
+    if values.ndim != 2 or not (np.issubdtype(values.dtype, np.number)):
+        raise _fail(path, f"expected a 2-D numeric depth map, found shape {values.shape} "
+                          f"dtype {values.dtype}")
+    depth = values.astype(np.float32) / np.float32(scale)
+    check_depth(depth, path)
+    return depth
+
+
+def check_depth(depth: np.ndarray, source: PathLike) -> None:
+    """Raise naming ``source`` if a depth map has NaN/inf or negative values."""
+    finite = np.isfinite(depth)
+    if not finite.all():
+        raise _fail(source, f"depth has {int((~finite).sum())} non-finite values (NaN or inf)",
+                    "store missing depth as 0")
+    if (depth < 0).any():
+        raise _fail(source, f"depth has negative values (min {float(depth.min()):.4g})",
+                    "store missing depth as 0, valid depth as positive distances")
+
+
+def resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize an (H, W, 3) uint8 image to ``size`` = (height, width).
+
+    Area averaging when shrinking (no aliasing), bilinear when enlarging.
+    """
+    height, width = size
+    if rgb.shape[:2] == (height, width):
+        return rgb
+    shrinking = height < rgb.shape[0] or width < rgb.shape[1]
+    interpolation = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
+    return cv2.resize(rgb, (width, height), interpolation=interpolation)
+
+
+def resize_rgb_bilinear(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize an (H, W, 3) uint8 image bilinearly (the NYUv2 protocol of the paper)."""
+    height, width = size
+    if rgb.shape[:2] == (height, width):
+        return rgb
+    return cv2.resize(rgb, (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+def resize_depth(depth: np.ndarray, size: tuple[int, int],
+                 interpolation: DepthInterpolation = "nearest") -> np.ndarray:
+    """Resize a float32 depth map (metres, 0 = missing) to ``size`` = (height, width).
+
+    ``"nearest"`` never invents depth values. ``"bilinear"`` interpolates only between valid
+    readings: an output pixel whose bilinear footprint touches a missing reading becomes 0 instead
+    of a blend of depth and zero (plain bilinear would put phantom surfaces at every hole edge).
+    """
+    height, width = size
+    if depth.shape[:2] == (height, width):
+        return depth
+    if interpolation == "nearest":
+        return cv2.resize(depth, (width, height), interpolation=cv2.INTER_NEAREST)
+    if interpolation != "bilinear":
+        raise ValueError(f"depth interpolation must be 'nearest' or 'bilinear', got {interpolation!r}")
+    valid = (depth > 0).astype(np.float32)
+    blended = cv2.resize(depth, (width, height), interpolation=cv2.INTER_LINEAR)
+    coverage = cv2.resize(valid, (width, height), interpolation=cv2.INTER_LINEAR)
+    # Coverage is exactly 1 only where every contributing source pixel was valid; allow float
+    # rounding of the bilinear weights.
+    return np.where(coverage > 1.0 - 1e-4, blended, np.float32(0.0)).astype(np.float32)
+
+
+def check_sizes(rgb_path: PathLike, rgb_shape: tuple[int, ...], depth_path: PathLike,
+                depth_shape: tuple[int, ...], *, exact: bool, aspect_tolerance: float = 0.01) -> None:
+    """Raise naming both files unless the colour and depth grids agree.
+
+    ``exact``: the (H, W) must be equal. Otherwise they may differ in resolution (one is resized
+    onto the other) but must share the aspect ratio within ``aspect_tolerance`` (relative).
+    """
+    if tuple(rgb_shape[:2]) == tuple(depth_shape[:2]):
+        return
+    cross_gap = abs(rgb_shape[0] * depth_shape[1] - rgb_shape[1] * depth_shape[0])
+    if exact or cross_gap > aspect_tolerance * rgb_shape[0] * depth_shape[1]:
+        expectation = "the same size" if exact else "the same aspect ratio"
+        raise _fail(depth_path, f"depth is {depth_shape[0]}x{depth_shape[1]} but its colour image "
+                                f"{os.fspath(rgb_path)} is {rgb_shape[0]}x{rgb_shape[1]}; they must have "
+                                f"{expectation} (are they from the same frame?)")

@@ -1,0 +1,194 @@
+"""Matterport3D depth completion (Zhang & Funkhouser 2018 renderings) as a DataModule.
+
+Layouts read (per house folder under ``root``):
+
+Huang et al. 2019 (the resized release, 256x320)::
+
+    <house>/undistorted_color_images/resize_<uuid>_i<c>_<y>.jpg   colour
+    <house>/undistorted_depth_images/resize_<uuid>_d<c>_<y>.png   raw sensor depth
+    <house>/render_depth/resize_<uuid>_d<c>_<y>_mesh_depth.png    rendered ground truth
+
+Zhang's original layout (full-resolution frames, resized here to ``image_size``)::
+
+    <house>/undistorted_color_images/<uuid>_i<c>_<y>.jpg
+    <house>/undistorted_depth_images/<uuid>_d<c>_<y>.png
+    <house>/mesh_images/<uuid>_d<c>_<y>_mesh_depth.png
+
+Depth PNGs are uint16, ``value / 4000`` = metres, 0 = no reading. Split files list one frame per
+line in the published format ``<house>/undistorted_color_images/<uuid>_i<c>_<y>.jpg`` (a
+``resize_`` prefix is accepted too); the standard test list has 474 lines.
+"""
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from dmzoo.data.base import DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split
+from dmzoo.data.io import (DataError, check_sizes, read_depth_png, read_rgb, require_file, resize_depth,
+                           resize_rgb)
+
+MATTERPORT_DEPTH_SCALE = 4000.0
+"""Stored PNG value of one metre (0.25 mm units)."""
+
+Layout = Literal["auto", "huang", "zhang"]
+
+_SPLIT_LINE = re.compile(r"^(?P<house>[^/\s]+)/undistorted_color_images/(?:resize_)?"
+                         r"(?P<uuid>[0-9A-Za-z]+)_i(?P<camera>\d+)_(?P<yaw>\d+)\.(?:jpg|jpeg|png)$")
+SPLIT_LINE_FORMAT = "<house>/undistorted_color_images/<uuid>_i<camera>_<yaw>.jpg"
+
+
+@dataclass(frozen=True)
+class MatterportFrame:
+    """One listed frame: house id, panorama uuid, camera index and yaw index."""
+
+    house: str
+    uuid: str
+    camera: str
+    yaw: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.house}/{self.uuid}_d{self.camera}_{self.yaw}"
+
+
+def parse_split_file(path: str | os.PathLike) -> list[MatterportFrame]:
+    """Read a split list in the published line format; raises naming the file and line."""
+    path = require_file(path, "Matterport3D split file",
+                        "pass train_list/val_list/test_list or put the lists in <root>/splits/")
+    frames: list[MatterportFrame] = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line:
+            continue
+        match = _SPLIT_LINE.match(line)
+        if match is None:
+            raise DataError(f"{path}:{number}: expected a line like '{SPLIT_LINE_FORMAT}', got {line!r}")
+        frames.append(MatterportFrame(**match.groupdict()))
+    return frames
+
+
+@dataclass(frozen=True)
+class _FramePaths:
+    name: str
+    rgb: Path
+    sensor: Path
+    gt: Path
+    layout: str
+
+
+class MatterportSource(FrameListSource):
+    """Frames of one split; reads /4000 PNGs and resizes to the working size."""
+
+    def __init__(self, frames: list[_FramePaths], image_size: tuple[int, int]) -> None:
+        super().__init__(frames)
+        self.image_size = image_size
+
+    def load(self, index: int) -> RawSample:
+        frame = self.frames[index]
+        rgb = read_rgb(frame.rgb)
+        sensor = read_depth_png(frame.sensor, MATTERPORT_DEPTH_SCALE)
+        gt = read_depth_png(frame.gt, MATTERPORT_DEPTH_SCALE)
+        for path, depth in ((frame.sensor, sensor), (frame.gt, gt)):
+            check_sizes(frame.rgb, rgb.shape, path, depth.shape, exact=frame.layout == "huang")
+        return RawSample(name=frame.name, rgb=resize_rgb(rgb, self.image_size),
+                         sensor=resize_depth(sensor, self.image_size),
+                         gt=resize_depth(gt, self.image_size), key=os.fspath(frame.rgb))
+
+
+class MatterportDataModule(DepthDataModule):
+    """Matterport3D in Huang et al.'s or Zhang's layout, at 256x320 (H x W).
+
+    Args:
+        root: the folder holding the house folders.
+        layout: ``"huang"``, ``"zhang"`` or ``"auto"`` (per house: ``render_depth/`` means Huang,
+            ``mesh_images/`` means Zhang).
+        train_list, val_list, test_list: split files; default ``<root>/splits/{split}.txt``.
+            When no val list is given and ``<root>/splits/val.txt`` does not exist, validation
+            uses the test list (Huang et al. published only train and test lists).
+        image_size: working (height, width); frames of another size are resized (colour by area
+            averaging, depth by nearest neighbour).
+        input_mode: default ``"sensor"`` (real raw depth in, rendered depth as target).
+        **kwargs: the shared options of :class:`~dmzoo.data.base.DepthDataModule`.
+    """
+
+    dataset_name = "Matterport3D"
+    metric_kind = "indoor"
+    cli_name = "matterport"
+
+    def __init__(self, root: str | os.PathLike, *, layout: Layout = "auto",
+                 train_list: str | os.PathLike | None = None, val_list: str | os.PathLike | None = None,
+                 test_list: str | os.PathLike | None = None, image_size: tuple[int, int] = (256, 320),
+                 input_mode: str = "sensor", **kwargs: Any) -> None:
+        super().__init__(root, input_mode=input_mode, **kwargs)
+        if layout not in ("auto", "huang", "zhang"):
+            raise ValueError(f"layout must be 'auto', 'huang' or 'zhang', got {layout!r}")
+        self.layout = layout
+        self.image_size = (int(image_size[0]), int(image_size[1]))
+        splits_dir = self.root / "splits"
+        self.split_lists: dict[str, Path] = {
+            "train": Path(train_list) if train_list else splits_dir / "train.txt",
+            "test": Path(test_list) if test_list else splits_dir / "test.txt",
+        }
+        if val_list:
+            self.split_lists["val"] = Path(val_list)
+        else:
+            default_val = splits_dir / "val.txt"
+            self.split_lists["val"] = default_val if default_val.is_file() else self.split_lists["test"]
+        self.split_lists["predict"] = self.split_lists["test"]
+        self._check_modes_possible(has_sensor=True, has_gt=True)
+
+    def _house_layout(self, house_dir: Path) -> str | None:
+        if self.layout != "auto":
+            return self.layout
+        if (house_dir / "render_depth").is_dir():
+            return "huang"
+        if (house_dir / "mesh_images").is_dir():
+            return "zhang"
+        return None
+
+    def discover(self, split: Split) -> Discovery:
+        frames = parse_split_file(self.split_lists[split])
+        layouts: dict[str, str | None] = {}
+        found: list[_FramePaths] = []
+        problems: list[Problem] = []
+        for frame in frames:
+            house_dir = self.root / frame.house
+            if frame.house not in layouts:
+                if not house_dir.is_dir():
+                    layouts[frame.house] = None
+                    problems.append(Problem(os.fspath(house_dir), "house folder listed in "
+                                            f"{self.split_lists[split]} does not exist"))
+                    continue
+                layouts[frame.house] = self._house_layout(house_dir)
+                if layouts[frame.house] is None:
+                    problems.append(Problem(os.fspath(house_dir), "house has neither render_depth/ (Huang "
+                                            "layout) nor mesh_images/ (Zhang layout) ground truth"))
+            layout = layouts[frame.house]
+            if layout is None:
+                continue
+            prefix, gt_dir = ("resize_", "render_depth") if layout == "huang" else ("", "mesh_images")
+            stem = f"{frame.uuid}_d{frame.camera}_{frame.yaw}"
+            paths = _FramePaths(
+                name=frame.name,
+                rgb=house_dir / "undistorted_color_images" / f"{prefix}{frame.uuid}_i{frame.camera}_{frame.yaw}.jpg",
+                sensor=house_dir / "undistorted_depth_images" / f"{prefix}{stem}.png",
+                gt=house_dir / gt_dir / f"{prefix}{stem}_mesh_depth.png", layout=layout)
+            missing = _missing(paths)
+            problems.extend(missing)
+            if not missing:
+                found.append(paths)
+        return Discovery(MatterportSource(found, self.image_size), problems)
+
+
+def _missing(paths: _FramePaths) -> list[Problem]:
+    problems = []
+    if not paths.rgb.is_file():
+        problems.append(Problem(os.fspath(paths.rgb), "colour image listed in the split is missing"))
+    if not paths.sensor.is_file():
+        problems.append(Problem(os.fspath(paths.sensor), f"sensor depth is missing for colour image {paths.rgb}"))
+    if not paths.gt.is_file():
+        problems.append(Problem(os.fspath(paths.gt), f"ground-truth depth is missing for colour image {paths.rgb}"))
+    return problems

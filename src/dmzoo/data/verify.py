@@ -1,0 +1,228 @@
+"""``dmzoo verify-data <dataset> <root>``: check a dataset root before anyone trains on it.
+
+It indexes every split the DataModule would serve (with the same options), reads every frame
+(or the first ``--limit``), and prints: frame counts per split, missing and unreadable files,
+size mismatches, depth value ranges in metres, and the first problems with their paths. Depth
+ranges that look like a wrong unit (e.g. millimetres read as metres) are flagged as warnings.
+Exit status: 0 = usable (no problems), 1 = problems found, 2 = bad arguments or root.
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import numpy as np
+from torch.utils.data import DataLoader, Dataset
+
+from dmzoo.data.base import DepthDataModule, FrameSource, Problem
+from dmzoo.data.folder import RGBDFolderDataModule
+from dmzoo.data.io import DataError
+from dmzoo.data.kitti import KittiDepthCompletionDataModule
+from dmzoo.data.matterport import MatterportDataModule
+from dmzoo.data.nyuv2 import NYUv2DataModule
+from dmzoo.data.scannet import ScanNetDataModule
+
+DATAMODULES: dict[str, type[DepthDataModule]] = {
+    cls.cli_name: cls for cls in (MatterportDataModule, ScanNetDataModule, NYUv2DataModule,
+                                  KittiDepthCompletionDataModule, RGBDFolderDataModule)
+}
+PLAUSIBLE_MEDIAN_M = {"indoor": (0.1, 20.0), "kitti": (1.0, 100.0)}
+"""Range of a frame-median depth in metres outside which the unit is probably wrong."""
+
+
+@dataclass
+class FrameCheck:
+    """What reading one frame found: an error, or its size and per-map depth statistics."""
+
+    name: str
+    error: str | None = None
+    shape: tuple[int, int] | None = None
+    stats: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
+    """map -> (min, median, max of valid depth in metres, valid fraction)."""
+
+
+@dataclass
+class SplitReport:
+    """Counts, problems and depth ranges of one split."""
+
+    split: str
+    indexed: int = 0
+    """Frames found with all their files (frames with missing files are problems instead)."""
+    checked: int = 0
+    readable: int = 0
+    problems: list[Problem] = field(default_factory=list)
+    frames: list[FrameCheck] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _depth_stats(depth: np.ndarray) -> tuple[float, float, float, float]:
+    valid = depth[depth > 0]
+    if valid.size == 0:
+        return (0.0, 0.0, 0.0, 0.0)
+    return (float(valid.min()), float(np.median(valid)), float(valid.max()), valid.size / depth.size)
+
+
+class _FrameChecker(Dataset):
+    """Reads frames of a source and reports instead of raising (so workers can do the reading)."""
+
+    def __init__(self, source: FrameSource, count: int) -> None:
+        self.source = source
+        self.count = count
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, index: int) -> FrameCheck:
+        name = self.source.name(index)
+        try:
+            sample = self.source.load(index)
+        except (DataError, OSError) as error:
+            return FrameCheck(name=name, error=str(error))
+        check = FrameCheck(name=name, shape=tuple(sample.rgb.shape[:2]))  # type: ignore[arg-type]
+        for key, depth in (("sensor", sample.sensor), ("gt", sample.gt)):
+            if depth is not None:
+                check.stats[key] = _depth_stats(depth)
+        return check
+
+
+def _as_list(batch: list[FrameCheck]) -> list[FrameCheck]:
+    return batch
+
+
+def check_split(datamodule: DepthDataModule, split: str, *, limit: int | None = None,
+                workers: int = 0) -> SplitReport:
+    """Index and read one split, collecting problems instead of stopping at the first."""
+    report = SplitReport(split)
+    try:
+        discovery = datamodule.discover(split)  # type: ignore[arg-type]
+    except (DataError, OSError) as error:
+        report.problems.append(Problem("", str(error)))
+        return report
+    report.problems.extend(discovery.problems)
+    source = discovery.source
+    report.indexed = len(source)
+    report.checked = len(source) if limit is None else min(limit, len(source))
+    if len(source) == 0:
+        report.problems.append(Problem(str(datamodule.root), f"split {split!r} has no usable frames"))
+        return report
+    loader = DataLoader(_FrameChecker(source, report.checked), batch_size=8, num_workers=workers,
+                        collate_fn=_as_list)
+    for batch in loader:
+        for check in batch:
+            report.frames.append(check)
+            if check.error is not None:
+                report.problems.append(Problem("", check.error))
+            else:
+                report.readable += 1
+    low, high = PLAUSIBLE_MEDIAN_M[datamodule.metric_kind]
+    for key in ("sensor", "gt"):
+        medians = [c.stats[key][1] for c in report.frames if key in c.stats and c.stats[key][3] > 0]
+        empty = sum(1 for c in report.frames if key in c.stats and c.stats[key][3] == 0)
+        if empty:
+            report.warnings.append(f"{split}: {empty} frame(s) have no valid {key} depth at all")
+        if medians:
+            typical = float(np.median(medians))
+            if not low <= typical <= high:
+                report.warnings.append(f"{split}: typical {key} depth is {typical:.4g} m, outside the plausible "
+                                       f"{low:g}-{high:g} m; check the depth scale (units per metre)")
+    return report
+
+
+def _range_rows(report: SplitReport) -> list[str]:
+    rows = []
+    for key in ("sensor", "gt"):
+        stats = [c.stats[key] for c in report.frames if key in c.stats]
+        if not stats:
+            continue
+        valid = [s for s in stats if s[3] > 0]
+        if valid:
+            low, high = min(s[0] for s in valid), max(s[2] for s in valid)
+            median = float(np.median([s[1] for s in valid]))
+        else:
+            low = high = median = 0.0
+        coverage = 100.0 * float(np.mean([s[3] for s in stats]))
+        rows.append(f"  {report.split:<8} {key:<7} {low:>9.3f} {median:>9.3f} {high:>9.3f} {coverage:>8.1f}%")
+    return rows
+
+
+def print_report(reports: Sequence[SplitReport], *, dataset: str, root: str, max_problems: int,
+                 out: TextIO) -> bool:
+    """Print the report; returns True when the root is usable (no problems)."""
+    print(f"dmzoo verify-data: {dataset} at {root}", file=out)
+    print(f"  {'split':<8} {'frames':>8} {'checked':>8} {'readable':>9} {'problems':>9}", file=out)
+    for report in reports:
+        print(f"  {report.split:<8} {report.indexed:>8} {report.checked:>8} {report.readable:>9} "
+              f"{len(report.problems):>9}", file=out)
+    range_rows = [row for report in reports for row in _range_rows(report)]
+    if range_rows:
+        print("depth of valid pixels, metres (min / median of frame medians / max, mean valid share):", file=out)
+        print(f"  {'split':<8} {'map':<7} {'min':>9} {'median':>9} {'max':>9} {'valid':>9}", file=out)
+        for row in range_rows:
+            print(row, file=out)
+    sizes = sorted({c.shape for report in reports for c in report.frames if c.shape is not None})
+    if sizes:
+        print("frame sizes (H x W) after loading: " + ", ".join(f"{h}x{w}" for h, w in sizes), file=out)
+    warnings = [w for report in reports for w in report.warnings]
+    for warning in warnings:
+        print(f"warning: {warning}", file=out)
+    problems = [p for report in reports for p in report.problems]
+    if problems:
+        shown = problems[:max_problems]
+        print(f"problems (first {len(shown)} of {len(problems)}):", file=out)
+        for problem in shown:
+            print(f"  {problem}", file=out)
+        print(f"NOT USABLE: {len(problems)} problem(s); fix or remove the files above and run again.", file=out)
+        return False
+    print("usable: no problems found.", file=out)
+    return True
+
+
+def parse_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> (key, value); VALUE is a Python literal when it parses as one, else a string."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ValueError(f"option {text!r} must look like KEY=VALUE, e.g. depth_scale=1000")
+    try:
+        parsed: Any = ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        parsed = value
+    return key.strip(), parsed
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dmzoo verify-data", description=__doc__.splitlines()[0])
+    parser.add_argument("dataset", choices=sorted(DATAMODULES), help="which dataset layout to expect")
+    parser.add_argument("root", help="the dataset root folder")
+    parser.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
+                        help="a DataModule argument, e.g. -o raw_root=/data/kitti_raw -o depth_scale=1000")
+    parser.add_argument("--limit", type=int, default=None, help="read at most N frames per split")
+    parser.add_argument("--max-problems", type=int, default=10, help="how many problems to list (default 10)")
+    parser.add_argument("--workers", type=int, default=0, help="reader processes (default 0: this process)")
+    return parser
+
+
+def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
+    """Entry point of ``dmzoo verify-data``; returns the exit status (0 = usable)."""
+    out = out or sys.stdout
+    args = build_parser().parse_args(argv)
+    try:
+        options = dict(parse_option(text) for text in args.option)
+        datamodule = DATAMODULES[args.dataset](args.root, **options)
+    except (ValueError, TypeError) as error:
+        print(f"error: {error}", file=out)
+        return 2
+    if args.limit is not None and args.limit < 1:
+        print("error: --limit must be >= 1", file=out)
+        return 2
+    reports = [check_split(datamodule, split, limit=args.limit, workers=args.workers)
+               for split in datamodule.splits]
+    usable = print_report(reports, dataset=args.dataset, root=args.root, max_problems=args.max_problems, out=out)
+    return 0 if usable else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
