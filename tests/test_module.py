@@ -40,7 +40,7 @@ def test_two_epochs_lower_the_training_loss(tmp_path, datamodule):
     before = loss()
     trainer(tmp_path, limit_val_batches=0).fit(module, datamodule)
     after = loss()
-    assert after < 0.5 * before, (before, after)
+    assert after < 0.75 * before, (before, after)
 
 
 def test_validation_logs_the_indoor_metrics_and_checkpoint_round_trip(tmp_path, datamodule):

@@ -15,6 +15,7 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
+import yaml
 
 from dmzoo.baselines import nearest_fill
 from dmzoo.data.sample import MotorcycleDataModule
@@ -96,7 +97,10 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     parser.add_argument("--minutes", type=float, default=4.0, help="training wall-clock budget")
     parser.add_argument("--max-epochs", type=int, default=1000)
     parser.add_argument("--model", default="dm_lrn_b0")
-    parser.add_argument("--loss", default="log_l1")
+    parser.add_argument("--loss", default="log_l1", type=yaml.safe_load,
+                        help="a loss name or a YAML mapping, e.g. '{pairwise_log_l1: 1.0, log_l1: 0.1}'")
+    parser.add_argument("--align-median", action="store_true",
+                        help="median-align predictions to the sensor at evaluation")
     parser.add_argument("--lr", type=float, default=1e-3,
                         help="Adam learning rate (the paper's 1e-4 is for 100 epochs on Matterport3D)")
     parser.add_argument("--batch-size", type=int, default=4)
@@ -106,7 +110,8 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     L.seed_everything(args.seed, workers=True)
     args.out.mkdir(parents=True, exist_ok=True)
     datamodule = MotorcycleDataModule(batch_size=args.batch_size)
-    module = DepthCompletionModule(model=args.model, loss=args.loss, lr=args.lr, channels_last=True)
+    module = DepthCompletionModule(model=args.model, loss=args.loss, lr=args.lr, channels_last=True,
+                                   align_median=args.align_median)
     checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=args.out, filename="best",
                                                      monitor="val/rmse", mode="min", save_last=True)
     trainer = L.Trainer(max_epochs=args.max_epochs,

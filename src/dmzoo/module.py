@@ -2,15 +2,64 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+import warnings
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import torch
 
-from dmzoo.losses import align_median_log_depth, build_loss
+from dmzoo.losses import align_median_log_depth, build_loss, list_losses
 from dmzoo.metrics import build_metrics
-from dmzoo.models import create_model
+from dmzoo.models import create_model, list_models
+
+
+class ModelName(str):
+    """Type of the ``model`` argument: a registered model name (``dmzoo.list_models()``).
+
+    Plain strings are accepted everywhere; the annotation lets the ``dmzoo`` command line check
+    the name while it parses a config, before anything is built.
+    """
+
+
+class LossSpec(str):
+    """Type of the ``loss`` argument: a loss name or a mapping name -> weight (see ``build_loss``).
+
+    Like :class:`ModelName`, it only exists so that the command line validates losses at parse time.
+    """
+
+
+def check_model_name(value: object) -> str:
+    """Return ``value`` if it names a registered model, else raise listing the valid names."""
+    if not isinstance(value, str) or value not in list_models():
+        raise ValueError(f"unknown model {value!r}; valid choices: {', '.join(list_models())}")
+    return str(value)
+
+
+def check_loss_spec(value: object) -> str | dict[str, Any]:
+    """Return ``value`` if :func:`~dmzoo.losses.build_loss` accepts it, else raise listing the losses."""
+    names = [value] if isinstance(value, str) else list(value) if isinstance(value, Mapping) else None
+    unknown = [n for n in names or [] if n not in list_losses()]
+    if names is None or unknown:
+        raise ValueError(f"unknown loss {unknown[0] if unknown else value!r}; valid choices: "
+                         f"{', '.join(list_losses())} (or a mapping of them to weights)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        build_loss(dict(value) if isinstance(value, Mapping) else value)
+    return str(value) if isinstance(value, str) else dict(value)
+
+
+def _register_cli_types() -> None:
+    """Teach jsonargparse (LightningCLI's parser) to validate :class:`ModelName` and :class:`LossSpec`."""
+    try:
+        from jsonargparse.typing import register_type
+    except ImportError:  # jsonargparse is a dependency; without it there is no CLI to serve
+        return
+    register_type(ModelName, serializer=str, deserializer=check_model_name)
+    register_type(LossSpec, serializer=lambda v: v, deserializer=check_loss_spec)
+
+
+_register_cli_types()
 
 
 class DepthCompletionModule(L.LightningModule):
@@ -31,13 +80,18 @@ class DepthCompletionModule(L.LightningModule):
             (``"indoor"`` when it has none).
         channels_last: keep the model's weights in channels-last memory format, which is about
             1.5x faster on CPUs and on tensor-core GPUs (DESIGN.md section 7).
+        compile_model: opt-in ``torch.compile`` of the network for training and inference: ``False``,
+            ``True`` (default options) or a mapping of ``torch.compile`` keyword arguments (e.g.
+            ``{"mode": "max-autotune"}``). The compiled wrapper is not a submodule, so
+            checkpoints keep the plain parameter names and load with or without compilation.
     """
 
-    def __init__(self, model: str = "dm_lrn_b0", loss: str | Mapping[str, Any] = "log_l1",
+    def __init__(self, model: ModelName = "dm_lrn_b0", loss: LossSpec = "log_l1",
                  lr: float = 1e-4, betas: tuple[float, float] = (0.9, 0.999),
                  weight_decay: float = 0.0, pretrained: bool | str = False,
                  model_kwargs: Mapping[str, Any] | None = None, align_median: bool = False,
-                 metrics: str | None = None, channels_last: bool = False) -> None:
+                 metrics: str | None = None, channels_last: bool = False,
+                 compile_model: bool | Mapping[str, Any] = False) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.model = create_model(model, pretrained=pretrained, **dict(model_kwargs or {}))
@@ -46,12 +100,37 @@ class DepthCompletionModule(L.LightningModule):
         self.loss = build_loss(dict(loss) if isinstance(loss, Mapping) else loss)
         self.metric_kind: str | None = metrics
         self.val_metrics = self.test_metrics = None
+        if compile_model:
+            options = dict(compile_model) if isinstance(compile_model, Mapping) else {}
+            # Stored outside nn.Module's registry: no second copy of the weights in state_dict.
+            self.__dict__["_compiled_model"] = torch.compile(self.model, **options)
+
+    @property
+    def net(self) -> torch.nn.Module:
+        """The network that the loops call: the ``torch.compile`` wrapper if enabled, else ``model``."""
+        return self.__dict__.get("_compiled_model", self.model)
 
     @classmethod
     def load_from_checkpoint(cls, checkpoint_path: str | Path, **kwargs: Any) -> DepthCompletionModule:
         """Rebuild the module from a checkpoint; encoder weights are not fetched again."""
         kwargs.setdefault("pretrained", False)
+        if "model" in kwargs:  # Lightning merges kwargs into the saved hparams: compare first
+            saved = torch.load(checkpoint_path, map_location="cpu", weights_only=False, mmap=True)
+            cls._check_checkpoint_model(saved, kwargs["model"])
         return super().load_from_checkpoint(checkpoint_path, **kwargs)
+
+    @staticmethod
+    def _check_checkpoint_model(checkpoint: Mapping[str, Any], model: str) -> None:
+        saved = (checkpoint.get("hyper_parameters") or {}).get("model")
+        if saved is not None and saved != model:
+            raise ValueError(f"checkpoint is of model {saved!r} but this module is {model!r}; "
+                             f"build the module with model={saved!r} (or load it with "
+                             f"DepthCompletionModule.load_from_checkpoint, which reads the model from "
+                             f"the checkpoint)")
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """Refuse a checkpoint of another model with a message naming both (before weights load)."""
+        self._check_checkpoint_model(checkpoint, self.hparams.model)
 
     # ----------------------------------------------------------------------------- set-up
     def setup(self, stage: str) -> None:
@@ -71,18 +150,18 @@ class DepthCompletionModule(L.LightningModule):
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor,
                 mask: torch.Tensor | None = None) -> torch.Tensor:
         """Log depth (N x 1 x H x W) from RGB in [0, 1] and sensor depth in metres."""
-        return self.model(rgb, depth, mask)
+        return self.net(rgb, depth, mask)
 
     def infer(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """Log depth as used for evaluation and prediction (median-aligned if configured)."""
-        log_depth = self.model(rgb, depth)
+        log_depth = self.net(rgb, depth)
         if self.hparams.align_median:
             log_depth = align_median_log_depth(log_depth, depth)
         return log_depth
 
     # -------------------------------------------------------------------------- the loops
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
-        log_pred = self.model(batch["rgb"], batch["depth"])
+        log_pred = self.net(batch["rgb"], batch["depth"])
         total, terms = self.loss(log_pred, batch["gt"])
         size = batch["rgb"].shape[0]
         self.log("train/loss", total, prog_bar=True, batch_size=size)
@@ -91,17 +170,19 @@ class DepthCompletionModule(L.LightningModule):
                           batch_size=size)
         return total
 
-    def _evaluate(self, batch: dict[str, Any], stage: str, metrics) -> None:
+    def _evaluate(self, batch: dict[str, Any], stage: str, metrics) -> dict[str, torch.Tensor]:
         log_pred = self.infer(batch["rgb"], batch["depth"])
         total, _ = self.loss(log_pred, batch["gt"])
         self.log(f"{stage}/loss", total, batch_size=batch["rgb"].shape[0], sync_dist=True)
         metrics.update(log_pred.float().exp(), batch["gt"])
+        return {"log_depth": log_pred.detach()}
 
-    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        self._evaluate(batch, "val", self.val_metrics)
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        """Updates the metrics; returns ``{"log_depth": ...}`` for callbacks (image panels)."""
+        return self._evaluate(batch, "val", self.val_metrics)
 
-    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        self._evaluate(batch, "test", self.test_metrics)
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        return self._evaluate(batch, "test", self.test_metrics)
 
     def _log_metrics(self, stage: str, metrics) -> None:
         values = metrics.compute()

@@ -1,0 +1,41 @@
+# Paper, Table 1 ablation: LRN (no decoder modulation, RGB + depth in) with an EfficientNet-B4 encoder (ImageNet weights) on
+# Matterport3D (Huang et al. split, 256x320), pairwise log L1 loss, Adam 1e-4 for 100 epochs,
+# batch norm fine-tuned in the first epoch only.
+#   dmzoo fit --config recipes/configs/matterport_lrn_b4.yaml --data.init_args.root /data/matterport
+# Pairwise log L1 is scale invariant: the global scale is pinned by median alignment to the sensor
+# at validation, test and prediction (align_median, no ground truth used).
+seed_everything: 0
+trainer:
+  max_epochs: 100
+  precision: 32-true            # bf16-mixed / 16-mixed on a GPU with tensor cores
+  default_root_dir: runs/matterport_lrn_b4
+  callbacks:
+    - class_path: dmzoo.callbacks.BatchNormSchedule
+      init_args: {finetune_epochs: 1}
+    - class_path: dmzoo.callbacks.ValidationImagePanels
+      init_args: {num_images: 4}
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+checkpoint:
+  monitor: val/rmse
+  mode: min
+  save_last: true
+model:
+  class_path: dmzoo.module.DepthCompletionModule
+  init_args:
+    model: lrn_b4
+    loss: pairwise_log_l1
+    lr: 1.0e-4
+    betas: [0.9, 0.999]
+    weight_decay: 0.0
+    pretrained: true
+    align_median: true
+    channels_last: true
+data:
+  class_path: dmzoo.data.matterport.MatterportDataModule
+  init_args:
+    root: data/matterport
+    image_size: [256, 320]
+    input_mode: sensor
+    batch_size: 8
+    eval_batch_size: 8
+    num_workers: 8

@@ -1,0 +1,207 @@
+"""Lightning callbacks of the paper's training recipe: the batch-norm schedule and image panels.
+
+- :class:`BatchNormSchedule`: "we fine-tune [batch normalization's] parameters during the first
+  epoch only, and afterwards these parameters are fixed" (paper, section 4; DESIGN.md section 4).
+- :class:`ValidationImagePanels`: every validation epoch, one panel per image
+  (RGB | sensor | prediction | ground truth | |error|) sent to the logger.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.modules.batchnorm import _BatchNorm
+
+__all__ = ["BatchNormSchedule", "ValidationImagePanels", "batch_norm_layers", "depth_panel"]
+
+
+def batch_norm_layers(module: nn.Module) -> list[_BatchNorm]:
+    """Every batch-norm layer (1d/2d/3d and SyncBatchNorm) inside ``module``."""
+    return [m for m in module.modules() if isinstance(m, _BatchNorm)]
+
+
+class BatchNormSchedule(L.Callback):
+    """Fine-tune batch norm for ``finetune_epochs`` epochs, then freeze its statistics and affine weights.
+
+    From epoch ``finetune_epochs`` on (0-based, so with the default 1 the freeze starts at the
+    second epoch) every batch-norm layer under ``submodule`` is kept in eval mode during
+    training, so its running mean and variance no longer update and normalisation uses them
+    instead of batch statistics; and the gradients of its affine weight and bias are dropped
+    before each optimizer step, so Adam leaves them unchanged (no momentum drift either).
+
+    Dropping gradients, rather than setting ``requires_grad=False``, keeps the set of
+    parameters that DDP reduces unchanged, so the schedule needs no ``find_unused_parameters``.
+    A run resumed after the freeze point is frozen from its first step.
+
+    Args:
+        finetune_epochs: number of leading epochs in which batch norm trains (paper: 1).
+        freeze_affine: also fix the affine weight and bias (paper: yes, "these parameters are
+            fixed"); ``False`` freezes only the running statistics.
+        submodule: dotted attribute path, inside the LightningModule, of the part whose batch-norm
+            layers follow the schedule (e.g. ``"model.encoder"``); ``None`` = all of them. *Open*
+            point: the paper does not say whether the decoder's SPADE normalisation is included;
+            the default includes every layer, as its wording ("batch normalization") suggests.
+    """
+
+    def __init__(self, finetune_epochs: int = 1, freeze_affine: bool = True,
+                 submodule: str | None = None) -> None:
+        super().__init__()
+        if isinstance(finetune_epochs, bool) or not isinstance(finetune_epochs, int) or finetune_epochs < 0:
+            raise ValueError(f"BatchNormSchedule: finetune_epochs must be an int >= 0 (epochs in which "
+                             f"batch norm trains), got {finetune_epochs!r}")
+        self.finetune_epochs = finetune_epochs
+        self.freeze_affine = bool(freeze_affine)
+        self.submodule = submodule
+
+    def layers(self, pl_module: L.LightningModule) -> list[_BatchNorm]:
+        """The batch-norm layers this schedule controls."""
+        target: nn.Module = pl_module
+        if self.submodule:
+            for part in self.submodule.split("."):
+                if not hasattr(target, part):
+                    raise ValueError(f"BatchNormSchedule: submodule {self.submodule!r} not found: "
+                                     f"{type(target).__name__} has no attribute {part!r}; give a dotted "
+                                     f"path such as 'model.encoder' or None for the whole module")
+                target = getattr(target, part)
+        return batch_norm_layers(target)
+
+    def frozen(self, trainer: L.Trainer) -> bool:
+        """Whether batch norm is frozen in the trainer's current epoch."""
+        return trainer.current_epoch >= self.finetune_epochs
+
+    def _apply(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if pl_module.training and self.frozen(trainer):
+            for layer in self.layers(pl_module):
+                layer.eval()
+
+    # Lightning puts the whole module back in train mode at the start of each epoch and after
+    # every validation run (which may happen mid-epoch), so the eval mode is re-applied per batch.
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._apply(trainer, pl_module)
+
+    def on_train_batch_start(self, trainer: L.Trainer, pl_module: L.LightningModule, batch: Any,
+                             batch_idx: int) -> None:
+        self._apply(trainer, pl_module)
+
+    def on_before_optimizer_step(self, trainer: L.Trainer, pl_module: L.LightningModule,
+                                 optimizer: torch.optim.Optimizer) -> None:
+        if not (self.freeze_affine and self.frozen(trainer)):
+            return
+        for layer in self.layers(pl_module):
+            for parameter in (layer.weight, layer.bias):
+                if parameter is not None:
+                    parameter.grad = None
+
+
+def _colourise(values: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
+    """Map an (H, W) float array to (H, W, 3) uint8 with a matplotlib colour map; NaN -> black."""
+    from matplotlib import colormaps
+
+    scaled = (values - vmin) / max(vmax - vmin, 1e-12)
+    rgba = colormaps[cmap](np.clip(np.nan_to_num(scaled, nan=0.0), 0.0, 1.0))
+    rgb = (rgba[..., :3] * 255.0 + 0.5).astype(np.uint8)
+    rgb[~np.isfinite(values)] = 0
+    return rgb
+
+
+def depth_panel(rgb: torch.Tensor, sensor: torch.Tensor, pred: torch.Tensor, gt: torch.Tensor,
+                cmap: str = "turbo", error_cmap: str = "magma") -> np.ndarray:
+    """One (H, 5W, 3) uint8 panel: RGB | sensor | prediction | ground truth | |error|.
+
+    ``rgb`` (3, H, W) in [0, 1]; ``sensor``, ``pred``, ``gt`` (1, H, W) in metres (0 = missing
+    for sensor and gt). The three depth maps share one colour range, the 1st..99th percentile
+    of the valid ground truth (of the prediction when there is none); the error map spans 0 to
+    its own 99th percentile over valid ground truth. Missing pixels are black.
+    """
+    image = (rgb.detach().float().clamp(0, 1).permute(1, 2, 0).cpu().numpy() * 255 + 0.5).astype(np.uint8)
+    sensor_m, pred_m, gt_m = (t.detach().float()[0].cpu().numpy() for t in (sensor, pred, gt))
+    valid = gt_m > 0
+    reference = gt_m[valid] if valid.any() else pred_m[np.isfinite(pred_m)]
+    vmin, vmax = (np.percentile(reference, [1, 99]) if reference.size else (0.0, 1.0))
+    error = np.where(valid, np.abs(pred_m - gt_m), np.nan)
+    error_max = float(np.percentile(error[valid], 99)) if valid.any() else 1.0
+    tiles = [image,
+             _colourise(np.where(sensor_m > 0, sensor_m, np.nan), vmin, vmax, cmap),
+             _colourise(pred_m, vmin, vmax, cmap),
+             _colourise(np.where(valid, gt_m, np.nan), vmin, vmax, cmap),
+             _colourise(error, 0.0, error_max, error_cmap)]
+    return np.concatenate(tiles, axis=1)
+
+
+class ValidationImagePanels(L.Callback):
+    """Log RGB | sensor | prediction | ground truth | |error| panels once per validation epoch.
+
+    It takes the first ``num_images`` images of the validation loader (in order, so the same
+    images every epoch) and the predictions that ``validation_step`` returns
+    (``{"log_depth": ...}``), so nothing is computed twice. Panels go to the first logger that
+    can take images: TensorBoard (``experiment.add_image``), loggers with ``log_image`` (W&B,
+    Neptune), MLflow (``experiment.log_image``); otherwise, and always when ``save_dir`` is set,
+    they are written as PNG files ``<dir>/epoch=<E>-<i>.png`` with ``<dir>`` = ``save_dir`` or
+    ``<log_dir>/val_panels``. Only rank 0 logs.
+
+    Args:
+        num_images: panels per epoch.
+        save_dir: folder for the PNG files (``None``: only when no logger takes images).
+        cmap, error_cmap: matplotlib colour maps of depth and of the error.
+    """
+
+    def __init__(self, num_images: int = 4, save_dir: str | None = None, cmap: str = "turbo",
+                 error_cmap: str = "magma") -> None:
+        super().__init__()
+        if num_images < 1:
+            raise ValueError(f"ValidationImagePanels: num_images must be >= 1, got {num_images}")
+        from matplotlib import colormaps
+
+        for name in (cmap, error_cmap):
+            if name not in colormaps:
+                raise ValueError(f"ValidationImagePanels: unknown matplotlib colour map {name!r}; use one "
+                                 f"of matplotlib.colormaps, e.g. 'turbo', 'viridis', 'magma'")
+        self.num_images, self.save_dir, self.cmap, self.error_cmap = num_images, save_dir, cmap, error_cmap
+        self._panels: list[np.ndarray] = []
+
+    def on_validation_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._panels = []
+
+    def on_validation_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any,
+                                batch: Any, batch_idx: int, dataloader_idx: int = 0) -> None:
+        if trainer.sanity_checking or dataloader_idx != 0 or len(self._panels) >= self.num_images:
+            return
+        if not isinstance(outputs, dict) or "log_depth" not in outputs:
+            raise ValueError("ValidationImagePanels needs validation_step to return {'log_depth': "
+                             f"tensor}}, got {type(outputs).__name__}; use DepthCompletionModule or "
+                             "return the log prediction from your validation_step")
+        pred = outputs["log_depth"].float().exp()
+        for i in range(min(pred.shape[0], self.num_images - len(self._panels))):
+            self._panels.append(depth_panel(batch["rgb"][i], batch["depth"][i], pred[i], batch["gt"][i],
+                                            self.cmap, self.error_cmap))
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or not self._panels or not trainer.is_global_zero:
+            return
+        epoch, step = trainer.current_epoch, trainer.global_step
+        sent = False
+        for logger in trainer.loggers:
+            experiment = getattr(logger, "experiment", None)
+            if hasattr(experiment, "add_image"):  # TensorBoard
+                for i, panel in enumerate(self._panels):
+                    experiment.add_image(f"val/panel_{i}", panel, step, dataformats="HWC")
+                sent = True
+            elif hasattr(logger, "log_image"):  # W&B, Neptune
+                logger.log_image(key="val/panels", images=list(self._panels), step=step)
+                sent = True
+            elif hasattr(experiment, "log_image") and hasattr(logger, "run_id"):  # MLflow
+                for i, panel in enumerate(self._panels):
+                    experiment.log_image(logger.run_id, panel, f"val_panels/epoch={epoch}-{i}.png")
+                sent = True
+        if sent and self.save_dir is None:
+            return
+        folder = Path(self.save_dir) if self.save_dir else Path(trainer.log_dir or trainer.default_root_dir) / "val_panels"
+        folder.mkdir(parents=True, exist_ok=True)
+        from PIL import Image
+
+        for i, panel in enumerate(self._panels):
+            Image.fromarray(panel).save(folder / f"epoch={epoch}-{i}.png")

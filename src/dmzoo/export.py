@@ -1,0 +1,159 @@
+"""Export a trained dmzoo model to ONNX or TorchScript, with dynamic image height and width.
+
+The exported graph takes ``rgb`` (N, 3, H, W) float32 in [0, 1] and ``depth`` (N, 1, H, W)
+float32 sensor depth in metres (0 = missing) and returns ``depth`` (N, 1, H, W): completed depth
+in metres (or log depth with ``output="log_depth"``). The valid-pixel mask is derived inside the
+graph as ``depth > 0``. DM-LRN is pure PyTorch (no custom CUDA kernels), so both exporters
+take it as is; the input checks of ``forward`` (which raise on bad shapes or NaN) stay in Python
+and are skipped in the graph, so clean the inputs before feeding a deployed model.
+"""
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+from typing import Literal
+
+import torch
+from torch import nn
+
+from dmzoo.models.base import DepthCompletionModel
+
+__all__ = ["ExportableDepthModel", "export_model", "export_onnx", "export_torchscript", "load_for_export"]
+
+ExportFormat = Literal["onnx", "torchscript"]
+FORMATS: tuple[str, ...] = ("onnx", "torchscript")
+#: ONNX output name per ``output`` choice (an input is already called ``depth``).
+OUTPUT_NAMES = {"depth": "completed_depth", "log_depth": "log_depth"}
+
+
+class ExportableDepthModel(nn.Module):
+    """``(rgb, depth) -> depth`` in metres: a zoo model without Python-side checks, for export.
+
+    Args:
+        model: a :class:`~dmzoo.models.base.DepthCompletionModel` (e.g. ``DepthCompletionModule.model``).
+        output: ``"depth"`` (metres, ``exp`` of the network output) or ``"log_depth"``.
+        align_median: shift each log prediction so its median over the valid sensor pixels matches
+            the sensor's (as ``DepthCompletionModule(align_median=True)`` does at inference).
+    """
+
+    def __init__(self, model: DepthCompletionModel, output: Literal["depth", "log_depth"] = "depth",
+                 align_median: bool = False) -> None:
+        super().__init__()
+        if not isinstance(model, DepthCompletionModel):
+            raise ValueError(f"export needs a dmzoo DepthCompletionModel, got {type(model).__name__}; "
+                             "pass DepthCompletionModule.model or dmzoo.create_model(name)")
+        if output not in ("depth", "log_depth"):
+            raise ValueError(f"output must be 'depth' or 'log_depth', got {output!r}")
+        self.model, self.output, self.align_median = model, output, bool(align_median)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        mask = (depth > 0).to(depth.dtype)
+        rgb_n, depth_n = self.model.normalize(rgb, depth, mask)
+        log_depth = self.model.forward_normalized(rgb_n, depth_n, mask)
+        if self.align_median:
+            log_depth = log_depth + median_shift(log_depth, depth)
+        return log_depth.exp() if self.output == "depth" else log_depth
+
+
+def median_shift(log_depth: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    """Per image ``median(log sensor) - median(log_depth)`` over the valid sensor pixels, (N, 1, 1, 1).
+
+    The same quantity as :func:`dmzoo.losses.align_median_log_depth` (mean of the two middle
+    values for an even count, 0 for an image without sensor pixels), written with an unstable
+    sort and gathers, which ONNX supports (``TopK``); the stable sort there has no ONNX form.
+    """
+    batch = log_depth.shape[0]
+    sensor = depth.reshape(batch, -1)
+    valid = (sensor > 0) & torch.isfinite(sensor)
+    count = valid.sum(dim=1, keepdim=True)
+    last = (count - 1).clamp(min=0)
+    middle = torch.cat([last // 2, torch.minimum(count // 2, last)], dim=1)
+
+    def median(values: torch.Tensor) -> torch.Tensor:
+        ordered = torch.sort(torch.where(valid, values, torch.full_like(values, float("inf"))), dim=1).values
+        return torch.gather(ordered, 1, middle).mean(dim=1)
+
+    log_sensor = torch.log(torch.where(valid, sensor, torch.ones_like(sensor)))
+    shift = median(log_sensor) - median(log_depth.reshape(batch, -1))
+    return torch.where(count[:, 0] > 0, shift, torch.zeros_like(shift)).view(batch, 1, 1, 1)
+
+
+def load_for_export(checkpoint: str | os.PathLike, output: Literal["depth", "log_depth"] = "depth"
+                    ) -> ExportableDepthModel:
+    """The model of a ``DepthCompletionModule`` checkpoint, wrapped for export, in eval mode on the CPU."""
+    from dmzoo.inference import load_module
+
+    module = load_module(checkpoint)
+    return ExportableDepthModel(module.model, output, bool(module.hparams.align_median)).eval()
+
+
+def _example_inputs(height: int, width: int, batch: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+    """Synthetic rgb in [0, 1] and depth 0.5..4.5 m with 30 % holes: the trace follows real paths."""
+    if height < 1 or width < 1:
+        raise ValueError(f"example size must be positive (height, width), got ({height}, {width})")
+    generator = torch.Generator().manual_seed(0)
+    rgb = torch.rand(batch, 3, height, width, generator=generator)
+    depth = 0.5 + 4.0 * torch.rand(batch, 1, height, width, generator=generator)
+    depth = depth * (torch.rand(batch, 1, height, width, generator=generator) > 0.3)
+    return rgb, depth
+
+
+def export_onnx(model: ExportableDepthModel, path: str | os.PathLike, example_size: tuple[int, int] = (256, 320),
+                opset: int = 18, dynamic: bool = True, optimize: bool = True) -> Path:
+    """Write ``model`` as ONNX (inputs ``rgb``, ``depth``; output ``depth``) and check it with onnx.
+
+    With ``dynamic`` the batch, height and width axes are symbolic, so one file serves any image
+    size; the example size only drives the export. ``optimize`` runs onnxscript's graph
+    optimiser (constant folding, fusion): slower to export, same outputs. Uses the TorchDynamo exporter (needs
+    ``onnxscript``: ``pip install dmzoo[onnx]``).
+    """
+    try:
+        import onnx
+    except ImportError as error:
+        raise ImportError("ONNX export needs onnx and onnxscript: pip install 'dmzoo[onnx]'") from error
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rgb, depth = _example_inputs(*example_size)
+    shapes = None
+    if dynamic:
+        n, h, w = torch.export.Dim("batch"), torch.export.Dim("height", min=2), torch.export.Dim("width", min=2)
+        shapes = {"rgb": {0: n, 2: h, 3: w}, "depth": {0: n, 2: h, 3: w}}
+    model = model.eval()
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the exporter's progress chatter
+        program = torch.onnx.export(model, (rgb, depth), input_names=["rgb", "depth"],
+                                    output_names=[OUTPUT_NAMES[model.output]], opset_version=opset,
+                                    dynamic_shapes=shapes, dynamo=True, optimize=optimize,
+                                    verbose=False)
+    program.save(os.fspath(path))
+    onnx.checker.check_model(os.fspath(path))
+    return path
+
+
+def export_torchscript(model: ExportableDepthModel, path: str | os.PathLike,
+                       example_size: tuple[int, int] = (256, 320)) -> Path:
+    """Write ``model`` as a traced TorchScript file, loadable with ``torch.jit.load`` without dmzoo.
+
+    Tracing records tensor-shape arithmetic symbolically, so the file also runs at sizes other
+    than the example one (the tests check two).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        traced = torch.jit.trace(model.eval(), _example_inputs(*example_size), check_trace=False)
+    traced.save(os.fspath(path))
+    return path
+
+
+def export_model(checkpoint: str | os.PathLike, path: str | os.PathLike, format: ExportFormat = "onnx",
+                 example_size: tuple[int, int] = (256, 320), output: Literal["depth", "log_depth"] = "depth",
+                 opset: int = 18) -> Path:
+    """Load a checkpoint and export it (what ``dmzoo export`` runs); returns the written file."""
+    if format not in FORMATS:
+        raise ValueError(f"export format must be one of {', '.join(FORMATS)}, got {format!r}")
+    model = load_for_export(checkpoint, output)
+    if format == "onnx":
+        return export_onnx(model, path, example_size, opset=opset)
+    return export_torchscript(model, path, example_size)

@@ -1,0 +1,252 @@
+"""Depth completion on a user's own images: one frame in numpy, or a whole folder to files.
+
+Files written by :func:`predict_folder` for a frame ``<stem>`` (``out/<stem>...``):
+
+``<stem>_depth.png``  completed depth, 16-bit single-channel PNG, ``value = round(metres * png_scale)``
+                      with ``png_scale`` 1000 by default (millimetres; 0 = none, max 65.535 m).
+                      Read it back with ``png / png_scale``.
+``<stem>_color.png``  the completed depth colourised (8-bit RGB, ``turbo``, near = blue), the range
+                      being the frame's 1st..99th depth percentile.
+``<stem>.ply``        with intrinsics only: a binary little-endian PLY point cloud, one vertex per
+                      pixel, ``float x, y, z`` in metres in the camera frame (x right, y down, z
+                      forward; ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``) and ``uchar red,
+                      green, blue`` from the RGB image (the paper's Figure 1).
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from dmzoo.models.base import DepthCompletionModel
+from dmzoo.module import DepthCompletionModule
+
+__all__ = ["FolderPrediction", "Intrinsics", "complete", "load_module", "predict_folder",
+           "write_depth_png", "write_color_png", "write_ply"]
+
+ModelOrCheckpoint = DepthCompletionModule | DepthCompletionModel | str | os.PathLike
+#: Maximum depth a 16-bit PNG can hold at scale ``s``: 65535 / s metres.
+UINT16_MAX = 65535
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics of the depth grid in pixels: focal lengths and principal point."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def __post_init__(self) -> None:
+        if not (self.fx > 0 and self.fy > 0):
+            raise ValueError(f"intrinsics fx and fy must be positive focal lengths in pixels, got "
+                             f"fx={self.fx}, fy={self.fy}")
+
+    @classmethod
+    def from_any(cls, value: Intrinsics | Sequence[float] | np.ndarray) -> Intrinsics:
+        """From ``Intrinsics``, ``(fx, fy, cx, cy)`` or a 3x3 camera matrix."""
+        if isinstance(value, Intrinsics):
+            return value
+        array = np.asarray(value, dtype=np.float64)
+        if array.shape == (4,):
+            return cls(*map(float, array))
+        if array.shape in ((3, 3), (4, 4)):
+            return cls(float(array[0, 0]), float(array[1, 1]), float(array[0, 2]), float(array[1, 2]))
+        raise ValueError(f"intrinsics must be (fx, fy, cx, cy) or a 3x3 camera matrix, got shape {array.shape}")
+
+
+def load_module(checkpoint: str | os.PathLike, map_location: str | torch.device = "cpu") -> DepthCompletionModule:
+    """A ``DepthCompletionModule`` from a checkpoint file, in eval mode; raises naming a missing file."""
+    path = Path(checkpoint)
+    if not path.is_file():
+        raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist; pass the .ckpt file written by "
+                         "`dmzoo fit` (e.g. <default_root_dir>/checkpoints/last.ckpt)")
+    return DepthCompletionModule.load_from_checkpoint(path, map_location=map_location).eval()
+
+
+def _as_network(model_or_checkpoint: ModelOrCheckpoint) -> tuple[nn.Module, bool]:
+    """The network and whether to median-align its output (from the module's settings)."""
+    if isinstance(model_or_checkpoint, (str, os.PathLike)):
+        model_or_checkpoint = load_module(model_or_checkpoint)
+    if isinstance(model_or_checkpoint, DepthCompletionModule):
+        return model_or_checkpoint.model, bool(model_or_checkpoint.hparams.align_median)
+    if isinstance(model_or_checkpoint, DepthCompletionModel):
+        return model_or_checkpoint, False
+    raise ValueError(f"model_or_checkpoint must be a DepthCompletionModule, a dmzoo model or a checkpoint "
+                     f"path, got {type(model_or_checkpoint).__name__}")
+
+
+def _check_frame(rgb: np.ndarray, depth: np.ndarray) -> None:
+    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be an H x W x 3 uint8 numpy array, got "
+                         f"{getattr(rgb, 'shape', None)} {getattr(rgb, 'dtype', type(rgb).__name__)}; "
+                         "convert with np.asarray(image.convert('RGB'))")
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2:
+        raise ValueError(f"depth must be an H x W numpy array of metres (0 = missing), got shape "
+                         f"{getattr(depth, 'shape', None)}; squeeze a channel axis with depth[..., 0]")
+    if depth.shape != rgb.shape[:2]:
+        raise ValueError(f"depth is {depth.shape} (H, W) but rgb is {rgb.shape[:2]}; register and resize "
+                         "them to one grid (depth with nearest-neighbour interpolation)")
+    finite = np.isfinite(depth)
+    if not finite.all():
+        raise ValueError(f"depth has {int((~finite).sum())} NaN/inf values; mark missing readings with 0, "
+                         "e.g. np.nan_to_num(depth, nan=0.0, posinf=0.0)")
+    if (depth < 0).any():
+        raise ValueError("depth has negative values; depth must be metres >= 0 (0 = missing)")
+
+
+@torch.no_grad()
+def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrCheckpoint,
+             device: str | torch.device | None = None, align_median: bool | None = None) -> np.ndarray:
+    """Complete one frame: ``rgb`` (H, W, 3) uint8 and sensor ``depth`` (H, W) metres -> (H, W) float32 metres.
+
+    Args:
+        rgb, depth: the frame; depth 0 marks missing readings.
+        model_or_checkpoint: a ``DepthCompletionModule``, a zoo model or a checkpoint path (loaded
+            on each call; load once with :func:`load_module` to complete many frames).
+        device: where to run (default: the model's device).
+        align_median: median-align the prediction to the sensor; default: the module's setting
+            (``False`` for a bare model).
+    """
+    _check_frame(rgb, depth)
+    network, aligned = _as_network(model_or_checkpoint)
+    if align_median is None:
+        align_median = aligned
+    was_training = network.training
+    network.eval()
+    target = torch.device(device) if device is not None else next(network.parameters()).device
+    network.to(target)
+    rgb_t = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float().div_(255.0)[None].to(target)
+    depth_t = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None, None].to(target)
+    try:
+        result = network.predict(rgb_t, depth_t, align_median=align_median)
+    finally:
+        network.train(was_training)
+    return result[0, 0].float().cpu().numpy()
+
+
+def write_depth_png(path: str | os.PathLike, depth: np.ndarray, png_scale: float = 1000.0) -> Path:
+    """Write depth (metres) as a 16-bit PNG, ``value = round(depth * png_scale)``, clipped to 65535."""
+    from PIL import Image
+
+    if png_scale <= 0:
+        raise ValueError(f"png_scale must be positive (stored units per metre), got {png_scale}")
+    values = np.clip(np.rint(np.nan_to_num(depth, nan=0.0) * png_scale), 0, UINT16_MAX).astype(np.uint16)
+    path = Path(path)
+    Image.fromarray(values).save(path)
+    return path
+
+
+def write_color_png(path: str | os.PathLike, depth: np.ndarray, cmap: str = "turbo") -> Path:
+    """Write depth colourised with ``cmap`` over its 1st..99th percentile (near = low end of the map)."""
+    from PIL import Image
+
+    from dmzoo.callbacks import _colourise
+
+    valid = np.isfinite(depth) & (depth > 0)
+    vmin, vmax = np.percentile(depth[valid], [1, 99]) if valid.any() else (0.0, 1.0)
+    path = Path(path)
+    Image.fromarray(_colourise(np.where(valid, depth, np.nan), float(vmin), float(vmax), cmap)).save(path)
+    return path
+
+
+def write_ply(path: str | os.PathLike, depth: np.ndarray, rgb: np.ndarray, intrinsics: Intrinsics) -> Path:
+    """Write the coloured point cloud of ``depth`` (metres) as binary little-endian PLY (see module doc).
+
+    Pixels without depth (<= 0 or non-finite) are left out.
+    """
+    height, width = depth.shape
+    v, u = np.mgrid[0:height, 0:width]
+    valid = np.isfinite(depth) & (depth > 0)
+    z = depth[valid].astype(np.float64)
+    x = (u[valid] - intrinsics.cx) * z / intrinsics.fx
+    y = (v[valid] - intrinsics.cy) * z / intrinsics.fy
+    vertex = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    points = np.empty(z.size, vertex)
+    points["x"], points["y"], points["z"] = x, y, z
+    colours = rgb[valid]
+    points["red"], points["green"], points["blue"] = colours[:, 0], colours[:, 1], colours[:, 2]
+    header = ("ply\nformat binary_little_endian 1.0\ncomment dmzoo completed depth, metres, camera frame\n"
+              f"element vertex {z.size}\nproperty float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
+    path = Path(path)
+    with path.open("wb") as handle:
+        handle.write(header.encode("ascii"))
+        handle.write(points.tobytes())
+    return path
+
+
+@dataclass
+class FolderPrediction:
+    """What :func:`predict_folder` did: frames written, pairs missing, frames that failed to read."""
+
+    written: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    """One line per unpaired file: ``<path>: <what is missing>``."""
+    failed: list[str] = field(default_factory=list)
+    """One line per frame that could not be read: ``<stem>: <error>``."""
+
+
+def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.PathLike,
+                   output_dir: str | os.PathLike, depth_scale: float = 1000.0, png_scale: float = 1000.0,
+                   intrinsics: Intrinsics | Sequence[float] | np.ndarray | None = None,
+                   device: str | torch.device | None = None, align_median: bool | None = None,
+                   cmap: str = "turbo") -> FolderPrediction:
+    """Complete every frame of ``input_dir/rgb`` + ``input_dir/depth`` and write the files of the module doc.
+
+    The layout is that of :class:`~dmzoo.data.folder.RGBDFolderDataModule` (stems matched across
+    ``rgb/*.jpg|png`` and ``depth/*.png|tif|npy``, sub-folders allowed). A colour image without
+    depth, or depth without colour, is listed in the result's ``missing`` and skipped; the other
+    frames are still processed. Colour of another resolution than the depth (same aspect ratio)
+    is resized onto the depth grid.
+
+    Args:
+        depth_scale: stored input depth units per metre (1000 for millimetre PNGs, 1 for metres).
+        png_scale: output PNG units per metre (1000: millimetres).
+        intrinsics: of the depth grid, ``(fx, fy, cx, cy)`` or a 3x3 matrix; enables the PLY files.
+    """
+    from dmzoo.data.folder import DEPTH_SUFFIXES, RGB_SUFFIXES, index_folder
+    from dmzoo.data.io import DataError, check_sizes, read_depth_array, read_rgb, require_dir, resize_rgb
+
+    root = require_dir(input_dir, "predict input folder", "pass the folder holding rgb/ and depth/")
+    rgb_dir = require_dir(root / "rgb", "colour folder", "put the colour images in <input>/rgb/")
+    depth_dir = require_dir(root / "depth", "depth folder", "put the sensor depth maps in <input>/depth/")
+    if png_scale <= 0 or depth_scale <= 0:
+        raise ValueError(f"depth_scale and png_scale must be positive (units per metre), got "
+                         f"{depth_scale}, {png_scale}")
+    camera = Intrinsics.from_any(intrinsics) if intrinsics is not None else None
+    network, aligned = _as_network(model_or_checkpoint)
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rgb_files, rgb_problems = index_folder(rgb_dir, RGB_SUFFIXES)
+    depth_files, depth_problems = index_folder(depth_dir, DEPTH_SUFFIXES)
+    report = FolderPrediction(failed=[str(p) for p in rgb_problems + depth_problems])
+    for stem in sorted(set(rgb_files) - set(depth_files)):
+        report.missing.append(f"{rgb_files[stem]}: no depth map {depth_dir / stem}.(png|tif|tiff|npy)")
+    for stem in sorted(set(depth_files) - set(rgb_files)):
+        report.missing.append(f"{depth_files[stem]}: no colour image {rgb_dir / stem}.(jpg|jpeg|png)")
+    for stem in sorted(set(rgb_files) & set(depth_files)):
+        try:
+            rgb = read_rgb(rgb_files[stem])
+            sensor = read_depth_array(depth_files[stem], depth_scale)
+            check_sizes(rgb_files[stem], rgb.shape, depth_files[stem], sensor.shape, exact=False)
+        except DataError as error:
+            report.failed.append(f"{stem}: {error}")
+            continue
+        rgb = resize_rgb(rgb, sensor.shape)
+        depth = complete(rgb, sensor, network, device=device,
+                         align_median=aligned if align_median is None else align_median)
+        target = out / stem
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_depth_png(f"{target}_depth.png", depth, png_scale)
+        write_color_png(f"{target}_color.png", depth, cmap)
+        if camera is not None:
+            write_ply(f"{target}.ply", depth, rgb, camera)
+        report.written.append(stem)
+    return report

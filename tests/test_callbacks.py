@@ -1,0 +1,88 @@
+"""BatchNormSchedule: batch norm trains in epoch 1 only; the validation image panel layout."""
+import lightning as L
+import numpy as np
+import pytest
+import torch
+
+from dmzoo import DepthCompletionModule
+from dmzoo.callbacks import BatchNormSchedule, batch_norm_layers, depth_panel
+from dmzoo.data.sample import MotorcycleDataModule
+
+
+class Snapshots(L.Callback):
+    """Copies of BN running statistics, BN affine weights and one conv weight after each epoch."""
+
+    def __init__(self):
+        self.epochs = []
+
+    def on_train_epoch_end(self, trainer, pl_module):
+        bns = [m for m in batch_norm_layers(pl_module) if m.weight is not None]
+        self.epochs.append({
+            "mean": torch.cat([m.running_mean for m in bns]).clone(),
+            "var": torch.cat([m.running_var for m in bns]).clone(),
+            "affine": torch.cat([torch.cat([m.weight, m.bias]) for m in bns]).detach().clone(),
+            "conv": pl_module.model.decoder.adapt[0].weight.detach().clone(),
+        })
+
+
+def fit(tmp_path, callbacks, epochs=3):
+    L.seed_everything(0)
+    module = DepthCompletionModule(model="lrn_b0", lr=1e-2)
+    initial = torch.cat([m.running_mean for m in batch_norm_layers(module) if m.weight is not None]).clone()
+    data = MotorcycleDataModule(crop_size=(48, 64), batch_size=2, samples_per_epoch=4, eval_views=1,
+                                emulator="uniform", emulator_kwargs={"num_points": 300})
+    snapshots = Snapshots()
+    L.Trainer(accelerator="cpu", max_epochs=epochs, logger=False, enable_checkpointing=False,
+              enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0,
+              callbacks=[*callbacks, snapshots], default_root_dir=tmp_path).fit(module, data)
+    return initial, snapshots.epochs
+
+
+def test_batch_norm_changes_in_epoch_one_and_stays_fixed_afterwards(tmp_path):
+    initial, epochs = fit(tmp_path, [BatchNormSchedule(finetune_epochs=1)])
+    assert not torch.equal(epochs[0]["mean"], initial)  # statistics fine-tuned in epoch 1
+    for later in epochs[1:]:
+        for key in ("mean", "var", "affine"):
+            assert torch.equal(later[key], epochs[0][key]), key
+    assert not torch.equal(epochs[2]["conv"], epochs[1]["conv"])  # the rest keeps training
+
+
+def test_without_the_schedule_batch_norm_keeps_changing(tmp_path):
+    _, epochs = fit(tmp_path, [], epochs=2)
+    for key in ("mean", "var", "affine"):
+        assert not torch.equal(epochs[1][key], epochs[0][key]), key
+
+
+def test_freeze_affine_false_freezes_only_the_statistics(tmp_path):
+    _, epochs = fit(tmp_path, [BatchNormSchedule(finetune_epochs=1, freeze_affine=False)], epochs=2)
+    assert torch.equal(epochs[1]["mean"], epochs[0]["mean"])
+    assert not torch.equal(epochs[1]["affine"], epochs[0]["affine"])
+
+
+def test_schedule_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="finetune_epochs must be an int >= 0"):
+        BatchNormSchedule(finetune_epochs=-1)
+    with pytest.raises(ValueError, match="submodule 'model.nothing' not found"):
+        BatchNormSchedule(submodule="model.nothing").layers(DepthCompletionModule(model="lrn_b0"))
+    encoder_only = BatchNormSchedule(submodule="model.encoder").layers(DepthCompletionModule(model="dm_lrn_b0"))
+    everything = BatchNormSchedule().layers(DepthCompletionModule(model="dm_lrn_b0"))
+    assert 0 < len(encoder_only) < len(everything)
+
+
+def test_depth_panel_tiles_rgb_sensor_prediction_gt_and_error():
+    rgb = torch.zeros(3, 4, 6)
+    rgb[0] = 1.0  # pure red
+    gt = torch.full((1, 4, 6), 2.0)
+    gt[0, 0, 0] = 0.0  # one pixel without ground truth
+    sensor = torch.zeros(1, 4, 6)
+    sensor[0, 1, 1] = 2.0
+    pred = torch.full((1, 4, 6), 2.5)
+    panel = depth_panel(rgb, sensor, pred, gt)
+    assert panel.shape == (4, 30, 3) and panel.dtype == np.uint8
+    assert (panel[:, :6] == [255, 0, 0]).all()
+    assert (panel[0, 6 + 0] == 0).all() and panel[1, 6 + 1].any()  # missing sensor pixels black
+    assert (panel[0, 18 + 0] == 0).all() and (panel[0, 24 + 0] == 0).all()  # no gt: black gt and error
+    from matplotlib import colormaps
+    # constant gt -> its range collapses to 2 m; the prediction (2.5 m) saturates at the top colour
+    top = (np.asarray(colormaps["turbo"](1.0)[:3]) * 255 + 0.5).astype(np.uint8)
+    assert (panel[2, 12 + 3] == top).all()

@@ -1,0 +1,118 @@
+"""The dmzoo command line: shipped configs, parse-time errors, a real fit, interrupt and resume."""
+import signal
+from pathlib import Path
+
+import lightning as L
+import pytest
+import torch
+
+from dmzoo import DepthCompletionModule
+from dmzoo.cli import main
+from dmzoo.data.sample import MotorcycleDataModule
+
+CONFIGS = Path(__file__).resolve().parents[1] / "recipes" / "configs"
+SAMPLE = str(CONFIGS / "sample.yaml")
+RESUMED: list[dict] = []
+
+
+class InterruptAt(L.Callback):
+    """Raises KeyboardInterrupt (what Ctrl+C does) at a given batch of a given epoch."""
+
+    def __init__(self, epoch: int = 1, batch: int = 1):
+        self.epoch, self.batch = epoch, batch
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        if trainer.current_epoch == self.epoch and batch_idx == self.batch:
+            raise KeyboardInterrupt
+
+
+class RecordStart(L.Callback):
+    """Records the loop counters and the Adam state when a (resumed) fit starts training."""
+
+    def on_train_start(self, trainer, pl_module):
+        optimizer = trainer.optimizers[0]
+        parameter = next(pl_module.model.parameters())
+        state = optimizer.state[parameter]
+        RESUMED.append({"epoch": trainer.current_epoch, "step": trainer.global_step,
+                        "adam_step": float(state["step"]), "exp_avg": state["exp_avg"].clone()})
+
+
+def test_every_shipped_config_parses_with_print_config(capsys):
+    names = sorted(p.name for p in CONFIGS.glob("*.yaml"))
+    assert len(names) >= 8
+    for name in names:
+        with pytest.raises(SystemExit) as exit_info:
+            main(["fit", "--config", str(CONFIGS / name), "--print_config"])
+        assert exit_info.value.code in (0, None), name
+        printed = capsys.readouterr().out
+        assert "class_path: dmzoo.module.DepthCompletionModule" in printed, name
+        assert "BatchNormSchedule" in printed, name  # the paper's schedule is on in every recipe
+    matterport = (CONFIGS / "matterport_dm_lrn_b4.yaml").read_text()
+    assert "model: dm_lrn_b4" in matterport and "loss: pairwise_log_l1" in matterport
+    assert "loss: log_l2" in (CONFIGS / "kitti_log_l2.yaml").read_text()
+
+
+@pytest.mark.parametrize("override, expected", [
+    (["--model.init_args.model", "dm_lrn_b9"], "unknown model 'dm_lrn_b9'; valid choices: dm_lrn_b0"),
+    (["--model.init_args.loss", "pairwise_l3"], "unknown loss 'pairwise_l3'; valid choices: berhu"),
+    (["--model.init_args.loss", "{log_l1: 1.0, huber: 0.1}"], "unknown loss 'huber'"),
+    (["--data", "dmzoo.data.NoSuchDataModule"], "dmzoo.data.matterport.MatterportDataModule"),
+])
+def test_unknown_model_loss_or_dataset_fails_at_parse_time_listing_choices(override, expected, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["fit", "--config", SAMPLE, *override, "--print_config"])
+    assert exit_info.value.code == 2
+    captured = capsys.readouterr()
+    assert expected in captured.err and "class_path" not in captured.out
+
+
+def test_fit_is_interrupted_and_resumes_from_last_without_losing_an_epoch(tmp_path):
+    common = ["fit", "--config", SAMPLE, "--trainer.default_root_dir", str(tmp_path),
+              "--trainer.max_epochs", "3", "--trainer.enable_progress_bar", "false"]
+    try:
+        with pytest.raises(SystemExit) as exit_info:
+            main([*common, "--trainer.callbacks+=test_cli.InterruptAt"])
+        assert exit_info.value.code == 1  # Lightning's exit status after a KeyboardInterrupt
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # Lightning ignores SIGINT afterwards
+    last = tmp_path / "checkpoints" / "last.ckpt"
+    saved = torch.load(last, weights_only=False)
+    steps_per_epoch = 2  # samples_per_epoch 4 / batch_size 2
+    assert saved["epoch"] == 0 and saved["global_step"] == steps_per_epoch  # epoch 1 done, 2 interrupted
+    log_dir = tmp_path / "lightning_logs" / "version_0"
+    assert "model: lrn_b0" in (log_dir / "config.yaml").read_text()  # resolved config beside the logs
+    assert (log_dir / "val_panels" / "epoch=0-0.png").is_file()
+
+    RESUMED.clear()
+    assert main([*common, "--trainer.callbacks+=test_cli.RecordStart", "--ckpt_path", "last"]) == 0
+    (start,) = RESUMED
+    assert start["epoch"] == 1 and start["step"] == steps_per_epoch
+    adam = next(iter(saved["optimizer_states"][0]["state"].values()))
+    assert start["adam_step"] == float(adam["step"]) == steps_per_epoch
+    torch.testing.assert_close(start["exp_avg"], adam["exp_avg"], rtol=0, atol=0)
+    final = torch.load(last, weights_only=False)
+    assert final["epoch"] == 2 and final["global_step"] == 3 * steps_per_epoch
+
+    with pytest.raises(ValueError, match="checkpoint is of model 'lrn_b0' but this module is 'dm_lrn_b0'"):
+        DepthCompletionModule.load_from_checkpoint(last, model="dm_lrn_b0")
+    trainer = L.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False, default_root_dir=tmp_path)
+    with pytest.raises(ValueError, match="checkpoint is of model 'lrn_b0' but this module is 'dm_lrn_b4'"):
+        trainer.validate(DepthCompletionModule(model="dm_lrn_b4"),
+                         MotorcycleDataModule(eval_views=1, emulator="uniform"), ckpt_path=last)
+
+
+def test_verify_data_dispatches_to_the_data_checker(tmp_path, capsys):
+    assert main(["verify-data", "folder", str(tmp_path / "absent")]) == 2
+    assert "absent" in capsys.readouterr().out
+
+
+def test_opt_in_compile_keeps_outputs_and_checkpoint_keys():
+    torch.manual_seed(0)
+    plain = DepthCompletionModule(model="lrn_b0").eval()
+    compiled = DepthCompletionModule(model="lrn_b0", compile_model={"backend": "eager"}).eval()
+    compiled.load_state_dict(plain.state_dict())
+    assert type(compiled.net).__name__ == "OptimizedModule" and plain.net is plain.model
+    assert list(compiled.state_dict()) == list(plain.state_dict())
+    rgb, depth = torch.rand(1, 3, 32, 48), torch.rand(1, 1, 32, 48) * 3 + 0.5
+    with torch.no_grad():
+        torch.testing.assert_close(compiled(rgb, depth), plain(rgb, depth))

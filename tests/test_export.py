@@ -1,0 +1,77 @@
+"""ONNX (onnxruntime) and TorchScript exports match PyTorch at two input sizes (dynamic H, W)."""
+import numpy as np
+import onnxruntime
+import pytest
+import torch
+
+import dmzoo
+from dmzoo import DepthCompletionModule
+from dmzoo.cli import main
+from dmzoo.export import ExportableDepthModel, export_onnx, export_torchscript
+from dmzoo.losses import align_median_log_depth
+
+SIZES = [(64, 80), (72, 104)]  # the second is not a multiple of 32
+
+
+def inputs(height, width, batch=2, seed=1):
+    generator = torch.Generator().manual_seed(seed)
+    rgb = torch.rand(batch, 3, height, width, generator=generator)
+    depth = (0.5 + 4 * torch.rand(batch, 1, height, width, generator=generator))
+    return rgb, depth * (torch.rand(batch, 1, height, width, generator=generator) < 0.5)
+
+
+@pytest.fixture(scope="module")
+def dm_lrn():
+    torch.manual_seed(0)
+    return dmzoo.create_model("dm_lrn_b0").eval()
+
+
+def reference(model, rgb, depth, align):
+    with torch.no_grad():
+        log_depth = model(rgb, depth)
+        return (align_median_log_depth(log_depth, depth) if align else log_depth).exp().numpy()
+
+
+def test_onnx_export_of_dm_lrn_matches_pytorch_in_onnxruntime_at_two_sizes(tmp_path, dm_lrn):
+    path = export_onnx(ExportableDepthModel(dm_lrn, align_median=True), tmp_path / "dm_lrn.onnx",
+                       example_size=SIZES[0], optimize=False)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["rgb", "depth"]
+    assert session.get_outputs()[0].name == "completed_depth"
+    for height, width in SIZES:
+        rgb, depth = inputs(height, width)
+        (out,) = session.run(None, {"rgb": rgb.numpy(), "depth": depth.numpy()})
+        assert out.shape == (2, 1, height, width)
+        np.testing.assert_allclose(out, reference(dm_lrn, rgb, depth, True), rtol=1e-4, atol=1e-5)
+
+
+def test_torchscript_trace_matches_pytorch_at_two_sizes(tmp_path, dm_lrn):
+    path = export_torchscript(ExportableDepthModel(dm_lrn), tmp_path / "dm_lrn.pt", example_size=SIZES[0])
+    loaded = torch.jit.load(str(path))
+    for height, width in SIZES:
+        rgb, depth = inputs(height, width, seed=height)
+        with torch.no_grad():
+            out = loaded(rgb, depth).numpy()
+        np.testing.assert_allclose(out, reference(dm_lrn, rgb, depth, False), rtol=1e-5, atol=1e-6)
+
+
+def test_export_command_writes_torchscript_of_a_checkpoint(tmp_path, capsys):
+    torch.manual_seed(0)
+    module = DepthCompletionModule(model="lrn_b0")
+    checkpoint = tmp_path / "run.ckpt"
+    torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams),
+                "pytorch-lightning_version": "2.6.0"}, checkpoint)
+    assert main(["export", "--checkpoint", str(checkpoint), "--format", "torchscript",
+                 "--output-kind", "log_depth", "--height", "32", "--width", "48"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    rgb, depth = inputs(40, 56)
+    with torch.no_grad():
+        torch.testing.assert_close(torch.jit.load(str(tmp_path / "run.pt"))(rgb, depth),
+                                   module.eval()(rgb, depth), rtol=1e-5, atol=1e-6)
+    assert main(["export", "--checkpoint", str(tmp_path / "absent.ckpt")]) == 2
+    assert "absent.ckpt' does not exist" in capsys.readouterr().err
+
+
+def test_export_wrapper_rejects_a_foreign_module():
+    with pytest.raises(ValueError, match="export needs a dmzoo DepthCompletionModel"):
+        ExportableDepthModel(torch.nn.Conv2d(4, 1, 3))
