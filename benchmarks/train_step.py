@@ -1,0 +1,116 @@
+"""Training-step throughput, peak memory and inference latency of DM-LRN, side by side.
+
+For each model it times, in one run: forward alone and forward + backward + Adam step in
+fp32 NCHW, channels-last, bf16 autocast, both, and (``--compile``) torch.compile. It runs
+unchanged on a GPU when one is present (times are synchronised). Peak memory is the CUDA
+allocator's peak on a GPU and the process's peak RSS growth on the CPU (a coarse upper bound).
+
+    python benchmarks/train_step.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+
+import torch
+
+import dmzoo
+
+
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def peak_mb(device: torch.device, rss_before: float) -> float:
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2**20
+    return max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - rss_before, 0.0)
+
+
+def timed(fn, repeats: int, device: torch.device) -> float:
+    """Median seconds of ``fn()`` over ``repeats`` runs, after one warm-up run."""
+    fn()
+    sync(device)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        sync(device)
+        times.append(time.perf_counter() - start)
+    return sorted(times)[len(times) // 2]
+
+
+def bench(name: str, mode: str, batch: int, size: tuple[int, int], repeats: int,
+          device: torch.device) -> dict[str, float]:
+    torch.manual_seed(0)
+    model = dmzoo.create_model(name).to(device)
+    channels_last = "channels-last" in mode
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    run = torch.compile(model) if "compiled" in mode else model
+    dtype = torch.bfloat16 if "bf16" in mode else None
+    rgb = torch.rand(batch, 3, *size, device=device)
+    depth = (torch.rand(batch, 1, *size, device=device) * 4 + 0.5) * (torch.rand(batch, 1, *size, device=device) > 0.3)
+    gt = torch.rand(batch, 1, *size, device=device) * 4 + 0.5
+    if channels_last:
+        rgb = rgb.contiguous(memory_format=torch.channels_last)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+
+    def step() -> None:
+        with torch.autocast(device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
+            out = run(rgb, depth)
+        loss = (out.float() - gt.log()).abs().mean()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    def forward() -> None:
+        with torch.no_grad(), torch.autocast(device.type, dtype=dtype or torch.float32,
+                                             enabled=dtype is not None):
+            run(rgb, depth)
+
+    def latency() -> None:
+        with torch.no_grad(), torch.autocast(device.type, dtype=dtype or torch.float32,
+                                             enabled=dtype is not None):
+            run(rgb[:1], depth[:1])
+
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    model.train()
+    step_s = timed(step, repeats, device)
+    memory = peak_mb(device, rss)
+    model.eval()
+    return {"step_s": step_s, "images_per_s": batch / step_s, "forward_s": timed(forward, repeats, device),
+            "latency_ms": 1000 * timed(latency, repeats, device), "peak_mb": memory}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--models", nargs="+", default=["dm_lrn_b0", "dm_lrn_b4"])
+    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--size", type=int, nargs=2, default=(256, 320), metavar=("H", "W"))
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--modes", nargs="+",
+                        default=["fp32", "channels-last", "bf16", "channels-last+bf16"])
+    parser.add_argument("--compile", action="store_true", help="also time torch.compile(model)")
+    args = parser.parse_args()
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    modes = list(args.modes) + (["channels-last+compiled"] if args.compile else [])
+    where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
+    print(f"device: {where}; batch {args.batch} at {args.size[0]}x{args.size[1]}; median of {args.repeats}")
+    header = f"{'model':<11}{'mode':<24}{'train step s':>13}{'img/s':>8}{'vs fp32':>9}{'forward s':>11}{'bs1 latency ms':>16}{'peak MB':>9}"
+    print(header)
+    for name in args.models:
+        base = None
+        for mode in modes:
+            r = bench(name, mode, args.batch, tuple(args.size), args.repeats, device)
+            base = base or r["step_s"]
+            print(f"{name:<11}{mode:<24}{r['step_s']:13.3f}{r['images_per_s']:8.2f}{base / r['step_s']:8.2f}x"
+                  f"{r['forward_s']:11.3f}{r['latency_ms']:16.1f}{r['peak_mb']:9.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

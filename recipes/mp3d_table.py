@@ -1,0 +1,44 @@
+"""Table 1 of the paper: DM-LRN, LRN and LRN + mask (EfficientNet-B4) on Matterport3D TEST.
+
+    python recipes/mp3d_table.py --data-root /data/matterport3d --out runs/mp3d_table
+    python recipes/mp3d_table.py            # smoke run on the embedded sample
+"""
+from functools import partial
+from pathlib import Path
+
+from dmzoo.data import MatterportDataModule
+from dmzoo.reproduce import (Experiment, recipe_parser, resolve_budget, run_experiments,
+                             smoke_datamodule, write_table)
+
+HERE = Path(__file__).resolve().parent
+#: The paper's best indoor loss; pairwise losses leave the scale free, so predictions are
+#: median-aligned to the sensor at evaluation (no ground truth used).
+LOSS = dict(loss="pairwise_log_l1", align_median=True)
+RUNS = {"DM-LRN": "dm_lrn", "LRN": "lrn", "LRN + mask": "lrn_mask"}
+
+
+def main(argv=None) -> str:
+    parser = recipe_parser(__doc__.splitlines()[0], epochs=100, batch_size=8)
+    parser.add_argument("--backbone", default="b4", help="EfficientNet size (paper: b4)")
+    parser.add_argument("--pretrained", default="true",
+                        help="'true' (ImageNet via timm), 'false', or a local timm state dict")
+    args = resolve_budget(parser.parse_args(argv))
+    out = args.out or Path("runs") / ("mp3d_table_smoke" if args.smoke else "mp3d_table")
+    pretrained = {"true": True, "false": False}.get(args.pretrained.lower(), args.pretrained)
+    if args.smoke:
+        data, pretrained = partial(smoke_datamodule, args.batch_size), False
+    else:
+        data = partial(MatterportDataModule, args.data_root, batch_size=args.batch_size,
+                       num_workers=args.num_workers)
+    experiments = [Experiment(name, dict(model=f"{variant}_{args.backbone}", pretrained=pretrained,
+                                         **LOSS), data)
+                   for name, variant in RUNS.items()]
+    results = run_experiments(experiments, out, args)
+    table = write_table(out, "mp3d_test", results, paper_rows={n: n for n in RUNS},
+                        smoke=args.smoke, paper_file=HERE / "paper_results.yaml")
+    print(table)
+    return table
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,57 @@
+"""Generate the README's model table from the registry (``make model-table``).
+
+Counts parameters of every registered model and, with ``--update README.md``, rewrites the block
+between the ``<!-- model-table -->`` markers; without it, prints the table.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+import dmzoo
+from dmzoo.models import VARIANTS
+
+#: The authors' parameter counts, millions (DESIGN.md section 1); "LRN + mask" was not counted.
+AUTHORS = {"dm_lrn": (9.182, 11.688, 12.799, 15.711, 22.369),
+           "lrn": (4.126, 6.632, 7.743, 10.654, 17.313)}
+DESCRIPTION = {"lrn": "RGB + depth in, plain LRN decoder",
+               "lrn_mask": "RGB + depth + mask in, plain LRN decoder",
+               "dm_lrn": "RGB + depth in, decoder modulated by the mask (the paper's model)"}
+START, END = "<!-- model-table -->", "<!-- /model-table -->"
+
+
+def table() -> str:
+    lines = ["| name | variant | encoder | parameters (M) | authors' code (M) |",
+             "|---|---|---|---:|---:|"]
+    for variant in VARIANTS:
+        for b in range(5):
+            name = f"{variant}_b{b}"
+            model = dmzoo.create_model(name)
+            count = sum(p.numel() for p in model.parameters()) / 1e6
+            ref = AUTHORS.get(variant)
+            lines.append(f"| `{name}` | {DESCRIPTION[variant]} | EfficientNet-B{b} | {count:.3f} | "
+                         f"{f'{ref[b]:.3f}' if ref else '—'} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--update", type=Path, help="rewrite the table block in this file")
+    args = parser.parse_args()
+    text = table()
+    if args.update is None:
+        print(text)
+        return
+    readme = args.update.read_text()
+    if START not in readme or END not in readme:
+        raise SystemExit(f"{args.update}: markers {START} and {END} not found; add them where the "
+                         "table belongs")
+    block = f"{START}\n{text}\n{END}"
+    args.update.write_text(re.sub(re.escape(START) + r".*?" + re.escape(END), lambda _: block,
+                                  readme, flags=re.S))
+    print(f"updated the model table in {args.update}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""The recipes, in smoke mode on the embedded sample: tables, completeness, resumption."""
+import csv
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import lightning as L
+import pytest
+import torch
+import yaml
+
+from dmzoo.reproduce import SMOKE_HEADER, Experiment, recipe_parser, resolve_budget, run_experiment, smoke_datamodule
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+PAPER = yaml.safe_load((RECIPES / "paper_results.yaml").read_text())
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, RECIPES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def check_table(out: Path, table_key: str, run_rows: list[str]):
+    text = (out / "results.md").read_text()
+    assert SMOKE_HEADER in text
+    paper = PAPER[table_key]
+    header = next(line for line in text.splitlines() if line.startswith("| run |"))
+    # Every column of the paper's table, and every one of its rows, appears.
+    assert [c.strip() for c in header.strip("|").split("|")][1:] == paper["columns"]
+    for row in paper["rows"]:
+        assert f"| {row} |" in text, row
+    with open(out / "results.csv") as handle:
+        records = list(csv.DictReader(handle))
+    assert [r["run"] for r in records] == run_rows
+    for record in records:
+        for column in paper["columns"]:
+            assert math.isfinite(float(record[f"{column} (dmzoo)"])), (record["run"], column)
+            reported = PAPER[table_key]["rows"][record["paper row"]][paper["columns"].index(column)]
+            if reported is not None:
+                assert float(record[f"{column} (paper)"]) == pytest.approx(reported)
+                assert float(record[f"{column} (diff)"]) == pytest.approx(
+                    float(record[f"{column} (dmzoo)"]) - reported, abs=1e-5)
+
+
+def test_mp3d_table_smoke_and_rerun_skips(tmp_path, capsys):
+    out = tmp_path / "mp3d"
+    load("mp3d_table").main(["--out", str(out)])
+    check_table(out, "mp3d_test", ["DM-LRN", "LRN", "LRN + mask"])
+    for run in ("DM-LRN", "LRN", "LRN_+_mask"):
+        assert (out / run / "last.ckpt").is_file()
+        config = yaml.safe_load((out / run / "config.yaml").read_text())
+        assert config["module"]["loss"] == "pairwise_log_l1" and config["module"]["align_median"]
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("metrics.json")}
+    capsys.readouterr()
+    load("mp3d_table").main(["--out", str(out)])
+    assert capsys.readouterr().out.count("finished earlier") == 3
+    assert stamps == {p: p.stat().st_mtime_ns for p in out.rglob("metrics.json")}
+
+
+@pytest.mark.parametrize("dataset,table", [("matterport", "mp3d_loss_ablation"),
+                                           ("kitti", "kitti_loss_ablation")])
+def test_loss_ablation_smoke(tmp_path, dataset, table):
+    out = tmp_path / dataset
+    load("loss_ablation").main(["--dataset", dataset, "--out", str(out)])
+    check_table(out, table, list(PAPER[table]["rows"]))
+
+
+def test_nyu_sampling_smoke(tmp_path):
+    load("nyu_sampling").main(["--out", str(tmp_path)])
+    check_table(tmp_path, "nyu_test", ["DM-LRN"])
+    semi = json.loads((tmp_path / "semi-dense" / "metrics.json").read_text())
+    with open(tmp_path / "results.csv") as handle:
+        row = next(csv.DictReader(handle))
+    # NYUv2's table prints delta in percent.
+    assert float(row["semi-dense delta_1.25 (dmzoo)"]) == pytest.approx(100 * semi["delta_1.25"], rel=1e-5)
+
+
+def test_kitti_table_and_scannet_cross_smoke(tmp_path):
+    load("kitti_table").main(["--out", str(tmp_path / "kitti")])
+    check_table(tmp_path / "kitti", "kitti_test", ["DM-LRN"])
+    metrics = json.loads((tmp_path / "kitti" / "DM-LRN" / "metrics.json").read_text())
+    assert {"rmse", "mae", "irmse", "imae"} <= set(metrics)
+    load("scannet_cross").main(["--out", str(tmp_path / "scannet")])
+    check_table(tmp_path / "scannet", "scannet_test", ["DM-LRN"])
+
+
+def test_backbone_ablation_smoke_writes_the_plot(tmp_path):
+    load("backbone_ablation").main(["--out", str(tmp_path)])
+    text = (tmp_path / "results.md").read_text()
+    assert SMOKE_HEADER in text
+    for b in ("B0", "B1", "B2", "B3", "B4"):
+        assert f"| {b} |" in text
+    png = (tmp_path / "rmse_vs_backbone.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+
+
+class CrashAfterFirstEpoch(L.Callback):
+    """A crash (power cut, out of memory, Ctrl-C) at the end of the first epoch."""
+
+    def on_train_epoch_end(self, trainer, pl_module):
+        if trainer.current_epoch == 0:
+            raise RuntimeError("simulated crash")
+
+
+def test_interrupted_run_resumes_from_its_checkpoint(tmp_path, capsys):
+    args = resolve_budget(recipe_parser("t", epochs=2, batch_size=2).parse_args(["--epochs", "2"]))
+    args.accelerator = "cpu"
+    experiment = Experiment("interrupted", dict(model="lrn_b0"), lambda: smoke_datamodule(2),
+                            trainer=dict(callbacks=[CrashAfterFirstEpoch()]))
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        run_experiment(experiment, tmp_path, args)
+    assert (tmp_path / "interrupted" / "last.ckpt").is_file()
+    assert not (tmp_path / "interrupted" / "metrics.json").exists()
+    crashed = torch.load(tmp_path / "interrupted" / "last.ckpt", weights_only=False)
+    assert crashed["global_step"] == 2  # one epoch of 2 steps (4 crops, batch 2)
+    experiment.trainer = {}
+    metrics = run_experiment(experiment, tmp_path, args)
+    assert "resuming from" in capsys.readouterr().out
+    assert math.isfinite(metrics["rmse"])
+    final = torch.load(tmp_path / "interrupted" / "last.ckpt", weights_only=False)
+    # The second epoch ran once, and the first was not repeated: no epoch lost, none done twice.
+    assert final["global_step"] == 4
+    assert final["loops"]["fit_loop"]["epoch_progress"]["total"]["completed"] == 2
