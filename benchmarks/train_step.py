@@ -2,15 +2,19 @@
 
 For each model it times, in one run: forward alone and forward + backward + Adam step in
 fp32 NCHW, channels-last, bf16 autocast, both, and (``--compile``) torch.compile. It runs
-unchanged on a GPU when one is present (times are synchronised). Peak memory is the CUDA
-allocator's peak on a GPU and the process's peak RSS growth on the CPU (a coarse upper bound).
+unchanged on a GPU when one is present (times are synchronised). Every row runs in a fresh
+process, so its peak memory is its own: the CUDA allocator's peak on a GPU, and on the CPU the
+growth of the process's peak RSS over the model's construction (a coarse upper bound).
 
     python benchmarks/train_step.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
 """
 from __future__ import annotations
 
 import argparse
+import json
 import resource
+import subprocess
+import sys
 import time
 
 import torch
@@ -45,6 +49,7 @@ def timed(fn, repeats: int, device: torch.device) -> float:
 def bench(name: str, mode: str, batch: int, size: tuple[int, int], repeats: int,
           device: torch.device) -> dict[str, float]:
     torch.manual_seed(0)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     model = dmzoo.create_model(name).to(device)
     channels_last = "channels-last" in mode
     if channels_last:
@@ -78,7 +83,6 @@ def bench(name: str, mode: str, batch: int, size: tuple[int, int], repeats: int,
 
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     model.train()
     step_s = timed(step, repeats, device)
     memory = peak_mb(device, rss)
@@ -96,8 +100,13 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+",
                         default=["fp32", "channels-last", "bf16", "channels-last+bf16"])
     parser.add_argument("--compile", action="store_true", help="also time torch.compile(model)")
+    parser.add_argument("--worker", help=argparse.SUPPRESS)  # one row, in a fresh process
     args = parser.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if args.worker:
+        name, mode = json.loads(args.worker)
+        print(json.dumps(bench(name, mode, args.batch, tuple(args.size), args.repeats, device)))
+        return
     modes = list(args.modes) + (["channels-last+compiled"] if args.compile else [])
     where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
     print(f"device: {where}; batch {args.batch} at {args.size[0]}x{args.size[1]}; median of {args.repeats}")
@@ -106,7 +115,13 @@ def main() -> None:
     for name in args.models:
         base = None
         for mode in modes:
-            r = bench(name, mode, args.batch, tuple(args.size), args.repeats, device)
+            command = [sys.executable, __file__, "--worker", json.dumps([name, mode]),
+                       "--batch", str(args.batch), "--size", *map(str, args.size),
+                       "--repeats", str(args.repeats)]
+            result = subprocess.run(command, capture_output=True, text=True)
+            if result.returncode:
+                sys.exit(f"{name} {mode} failed:\n{result.stderr}")
+            r = json.loads(result.stdout.strip().splitlines()[-1])
             base = base or r["step_s"]
             print(f"{name:<11}{mode:<24}{r['step_s']:13.3f}{r['images_per_s']:8.2f}{base / r['step_s']:8.2f}x"
                   f"{r['forward_s']:11.3f}{r['latency_ms']:16.1f}{r['peak_mb']:9.0f}", flush=True)

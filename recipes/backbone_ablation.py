@@ -38,20 +38,17 @@ def plot(results: dict, path: Path, smoke: bool) -> None:
 
 def main(argv=None) -> str:
     parser = recipe_parser(__doc__.splitlines()[0], epochs=100, batch_size=8)
-    parser.add_argument("--pretrained", default="true")
-    args = resolve_budget(parser.parse_args(argv))
-    out = args.out or Path("runs") / ("backbone_ablation_smoke" if args.smoke else "backbone_ablation")
-    pretrained = {"true": True, "false": False}.get(args.pretrained.lower(), args.pretrained)
+    args = resolve_budget(parser.parse_args(argv), "backbone_ablation")
     if args.smoke:
-        data, pretrained = partial(smoke_datamodule, args.batch_size), False
+        data = partial(smoke_datamodule, args.batch_size)
     else:
         data = partial(MatterportDataModule, args.data_root, batch_size=args.batch_size,
                        num_workers=args.num_workers)
-    experiments = [Experiment(f"{label} {b}", dict(model=f"{variant}_{b}", pretrained=pretrained,
+    experiments = [Experiment(f"{label} {b}", dict(model=f"{variant}_{b}", pretrained=args.pretrained,
                                                    loss="pairwise_log_l1", align_median=True), data)
                    for label, variant in VARIANTS.items() for b in BACKBONES]
-    results = run_experiments(experiments, out, args)
-    with open(out / "results.csv", "w", newline="") as handle:
+    results = run_experiments(experiments, args.out, args)
+    with open(args.out / "results.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["backbone", *[f"{label} RMSE" for label in VARIANTS]])
         for b in BACKBONES:
@@ -64,8 +61,8 @@ def main(argv=None) -> str:
         lines.append(f"| {b.upper()} | {lrn:.3f} | {dm:.3f} | {dm - lrn:+.3f} |")
     lines += ["", "The paper reports this ablation as a figure without numbers (see its Appendix B)."]
     table = "\n".join(lines) + "\n"
-    (out / "results.md").write_text(table)
-    plot(results, out / "rmse_vs_backbone.png", args.smoke)
+    (args.out / "results.md").write_text(table)
+    plot(results, args.out / "rmse_vs_backbone.png", args.smoke)
     print(table)
     return table
 

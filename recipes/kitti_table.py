@@ -19,22 +19,20 @@ HERE = Path(__file__).resolve().parent
 def main(argv=None) -> str:
     parser = recipe_parser(__doc__.splitlines()[0], epochs=100, batch_size=8)
     parser.add_argument("--raw-root", type=Path, default=None, help="KITTI raw colour frames")
-    parser.add_argument("--pretrained", default="true")
-    args = resolve_budget(parser.parse_args(argv))
-    out = args.out or Path("runs") / ("kitti_table_smoke" if args.smoke else "kitti_table")
-    pretrained = {"true": True, "false": False}.get(args.pretrained.lower(), args.pretrained)
+    args = resolve_budget(parser.parse_args(argv), "kitti_table")
     if args.smoke:
         # LiDAR-like input: 500 uniformly sampled points instead of semi-dense segments.
         data = partial(smoke_datamodule, args.batch_size, emulator="uniform")
-        pretrained = False
     else:
         data = partial(KittiDepthCompletionDataModule, args.data_root, args.raw_root,
                        batch_size=args.batch_size, num_workers=args.num_workers)
-    experiment = Experiment("DM-LRN", dict(model="dm_lrn_b4", pretrained=pretrained, loss="log_l2",
+    experiment = Experiment("DM-LRN", dict(model="dm_lrn_b4", pretrained=args.pretrained, loss="log_l2",
                                            metrics="kitti"), data)
-    results = run_experiments([experiment], out, args)
-    table = write_table(out, "kitti_test", results, paper_rows={"DM-LRN": "DM-LRN"},
-                        smoke=args.smoke, paper_file=HERE / "paper_results.yaml", digits=2)
+    results = run_experiments([experiment], args.out, args)
+    table = write_table(args.out, "kitti_test", results, paper_rows={"DM-LRN": "DM-LRN"},
+                        smoke=args.smoke, paper_file=HERE / "paper_results.yaml", digits=2,
+                        note="dmzoo's figures are on val_selection_cropped; the paper's are from "
+                             "KITTI's test server, whose ground truth is withheld.")
     print(table)
     return table
 

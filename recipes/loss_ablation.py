@@ -22,26 +22,24 @@ def main(argv=None) -> str:
     parser = recipe_parser(__doc__.splitlines()[0], epochs=100, batch_size=8)
     parser.add_argument("--dataset", choices=sorted(SETTINGS), default="matterport")
     parser.add_argument("--raw-root", type=Path, default=None, help="KITTI raw colour frames")
-    parser.add_argument("--pretrained", default="true")
-    args = resolve_budget(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    args = resolve_budget(args, f"loss_ablation_{args.dataset}")
     setting = SETTINGS[args.dataset]
-    out = args.out or Path("runs") / f"loss_ablation_{args.dataset}{'_smoke' if args.smoke else ''}"
-    pretrained = {"true": True, "false": False}.get(args.pretrained.lower(), args.pretrained)
     if args.smoke:
-        data, pretrained = partial(smoke_datamodule, args.batch_size), False
+        data = partial(smoke_datamodule, args.batch_size)
     elif args.dataset == "kitti":
         data = partial(KittiDepthCompletionDataModule, args.data_root, args.raw_root,
                        batch_size=args.batch_size, num_workers=args.num_workers)
     else:
         data = partial(MatterportDataModule, args.data_root, batch_size=args.batch_size,
                        num_workers=args.num_workers)
-    experiments = [Experiment(loss, dict(model=setting["model"], pretrained=pretrained, loss=loss,
+    experiments = [Experiment(loss, dict(model=setting["model"], pretrained=args.pretrained, loss=loss,
                                          metrics=setting["metrics"],
                                          # scale-free pairwise losses: pin the scale to the sensor
                                          align_median=loss.startswith("pairwise")), data)
                    for loss in LOSSES]
-    results = run_experiments(experiments, out, args)
-    table = write_table(out, setting["table"], results, paper_rows={n: n for n in LOSSES},
+    results = run_experiments(experiments, args.out, args)
+    table = write_table(args.out, setting["table"], results, paper_rows={n: n for n in LOSSES},
                         smoke=args.smoke,
                         paper_file=HERE / "paper_results.yaml",
                         digits=2 if args.dataset == "kitti" else 3)

@@ -20,21 +20,17 @@ RUNS = {"DM-LRN": "dm_lrn", "LRN": "lrn", "LRN + mask": "lrn_mask"}
 def main(argv=None) -> str:
     parser = recipe_parser(__doc__.splitlines()[0], epochs=100, batch_size=8)
     parser.add_argument("--backbone", default="b4", help="EfficientNet size (paper: b4)")
-    parser.add_argument("--pretrained", default="true",
-                        help="'true' (ImageNet via timm), 'false', or a local timm state dict")
-    args = resolve_budget(parser.parse_args(argv))
-    out = args.out or Path("runs") / ("mp3d_table_smoke" if args.smoke else "mp3d_table")
-    pretrained = {"true": True, "false": False}.get(args.pretrained.lower(), args.pretrained)
+    args = resolve_budget(parser.parse_args(argv), "mp3d_table")
     if args.smoke:
-        data, pretrained = partial(smoke_datamodule, args.batch_size), False
+        data = partial(smoke_datamodule, args.batch_size)
     else:
         data = partial(MatterportDataModule, args.data_root, batch_size=args.batch_size,
                        num_workers=args.num_workers)
-    experiments = [Experiment(name, dict(model=f"{variant}_{args.backbone}", pretrained=pretrained,
+    experiments = [Experiment(name, dict(model=f"{variant}_{args.backbone}", pretrained=args.pretrained,
                                          **LOSS), data)
                    for name, variant in RUNS.items()]
-    results = run_experiments(experiments, out, args)
-    table = write_table(out, "mp3d_test", results, paper_rows={n: n for n in RUNS},
+    results = run_experiments(experiments, args.out, args)
+    table = write_table(args.out, "mp3d_test", results, paper_rows={n: n for n in RUNS},
                         smoke=args.smoke, paper_file=HERE / "paper_results.yaml")
     print(table)
     return table

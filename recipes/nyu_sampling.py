@@ -24,12 +24,8 @@ def main(argv=None) -> str:
     parser = recipe_parser(__doc__.splitlines()[0], epochs=100, batch_size=8)
     parser.add_argument("--sparse-root", type=Path, default=None,
                         help="the Ma & Karaman nyudepthv2 folder (default: --data-root)")
-    parser.add_argument("--pretrained", default="true")
-    args = resolve_budget(parser.parse_args(argv))
-    out = args.out or Path("runs") / ("nyu_sampling_smoke" if args.smoke else "nyu_sampling")
-    pretrained = {"true": True, "false": False}.get(args.pretrained.lower(), args.pretrained)
+    args = resolve_budget(parser.parse_args(argv), "nyu_sampling")
     if args.smoke:
-        pretrained = False
         data = {"semi-dense": partial(smoke_datamodule, args.batch_size, emulator="felzenszwalb"),
                 "sparse": partial(smoke_datamodule, args.batch_size, emulator="uniform")}
     else:
@@ -37,14 +33,14 @@ def main(argv=None) -> str:
         data = {"semi-dense": partial(NYUv2DataModule, args.data_root, protocol="semi_dense", **common),
                 "sparse": partial(NYUv2DataModule, args.sparse_root or args.data_root,
                                   protocol="sparse", **common)}
-    experiments = [Experiment(s, dict(model="dm_lrn_b4", pretrained=pretrained,
+    experiments = [Experiment(s, dict(model="dm_lrn_b4", pretrained=args.pretrained,
                                       loss="pairwise_log_l1", align_median=True), data[s])
                    for s in SETTINGS]
-    results = run_experiments(experiments, out, args)
+    results = run_experiments(experiments, args.out, args)
     # The paper prints both settings in one row; dmzoo's row puts each run under its half.
     merged = {"DM-LRN": {f"{s} {k}": results[s][k] for s in SETTINGS for k in results[s]}}
     columns = {f"{s} {c}": (f"{s} {key}", factor) for s in SETTINGS for c, (key, factor) in METRICS.items()}
-    table = write_table(out, "nyu_test", merged, paper_rows={"DM-LRN": "DM-LRN"}, smoke=args.smoke,
+    table = write_table(args.out, "nyu_test", merged, paper_rows={"DM-LRN": "DM-LRN"}, smoke=args.smoke,
                         paper_file=HERE / "paper_results.yaml", columns=columns)
     print(table)
     return table

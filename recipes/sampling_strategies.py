@@ -7,8 +7,12 @@ also prints, per segmenter, the area threshold that keeps the share F of the val
 measurement behind the default thresholds (F = 0.8 on the embedded sample).
 
     python recipes/sampling_strategies.py --out figures/
+    python recipes/sampling_strategies.py --out figures/ --dataset nyuv2 --data-root /data/nyuv2
     python recipes/sampling_strategies.py --out figures/ --rgb frame.jpg --depth frame.png \\
         --depth-scale 1000
+
+With ``--dataset``, the frame is test frame ``--index`` of that DataModule and the original
+panel is its real sensor depth (the paper's figure uses a NYUv2 raw frame).
 """
 from __future__ import annotations
 
@@ -25,6 +29,7 @@ from scipy import ndimage  # noqa: E402
 from dmzoo.data.holes import hole_statistics  # noqa: E402
 from dmzoo.data.io import read_depth_array, read_rgb, resize_depth, resize_rgb  # noqa: E402
 from dmzoo.data.sample import load_motorcycle  # noqa: E402
+from dmzoo.data.verify import DATAMODULES  # noqa: E402
 from dmzoo.data.sampling import (  # noqa: E402
     FelzenszwalbSegmenter,
     QuickshiftSegmenter,
@@ -89,11 +94,15 @@ def draw(rgb: np.ndarray, panels: dict[str, np.ndarray], path: Path, title: str)
     plt.close(figure)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="folder for the PNG")
     parser.add_argument("--rgb", type=Path, help="your own colour image (default: embedded sample)")
     parser.add_argument("--depth", type=Path, help="its depth (.png, .tif or .npy), with --rgb")
+    parser.add_argument("--dataset", choices=sorted(DATAMODULES),
+                        help="take the frame from this dataset's DataModule (with --data-root)")
+    parser.add_argument("--data-root", type=Path, help="the dataset root, with --dataset")
+    parser.add_argument("--index", type=int, default=0, help="which test frame of --dataset")
     parser.add_argument("--depth-scale", type=float, default=1000.0,
                         help="stored units per metre of --depth (1000 = millimetres)")
     parser.add_argument("--height", type=int, default=256, help="working height in pixels")
@@ -101,10 +110,22 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the corruptions")
     parser.add_argument("--calibrate", type=float, metavar="F",
                         help="also print each segmenter's threshold keeping F of the valid depth")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if (args.rgb is None) != (args.depth is None):
         parser.error("--rgb and --depth go together")
-    if args.rgb is None:
+    if (args.dataset is None) != (args.data_root is None):
+        parser.error("--dataset and --data-root go together")
+    if args.dataset is not None:
+        frames = DATAMODULES[args.dataset](args.data_root).discover("test").source
+        if not 0 <= args.index < len(frames):
+            parser.error(f"--index {args.index} is out of range: the {args.dataset} test split has "
+                         f"{len(frames)} frames")
+        frame = frames.load(args.index)
+        if frame.sensor is None:
+            parser.error(f"{args.dataset} frame {frame.name} has no sensor depth to emulate from")
+        rgb, depth = frame.rgb, frame.sensor
+        source = f"{args.dataset} {frame.name}"
+    elif args.rgb is None:
         rgb, depth = load_motorcycle()
         source = "embedded Middlebury Motorcycle"
     else:

@@ -19,25 +19,21 @@ HERE = Path(__file__).resolve().parent
 def main(argv=None) -> str:
     parser = recipe_parser(__doc__.splitlines()[0], epochs=100, batch_size=8)
     parser.add_argument("--scannet-root", type=Path, default=None, help="ScanNet SensReader exports")
-    parser.add_argument("--pretrained", default="true")
-    args = resolve_budget(parser.parse_args(argv))
+    args = resolve_budget(parser.parse_args(argv), "scannet_cross")
     if not args.smoke and args.scannet_root is None:
         parser.error("--scannet-root is required with --data-root (train on Matterport3D, test on ScanNet)")
-    out = args.out or Path("runs") / ("scannet_cross_smoke" if args.smoke else "scannet_cross")
-    pretrained = {"true": True, "false": False}.get(args.pretrained.lower(), args.pretrained)
     if args.smoke:
         train = test = partial(smoke_datamodule, args.batch_size)
-        pretrained = False
     else:
         train = partial(MatterportDataModule, args.data_root, batch_size=args.batch_size,
                         num_workers=args.num_workers)
         test = partial(ScanNetDataModule, args.scannet_root, image_size=(256, 320),
                        batch_size=args.batch_size, num_workers=args.num_workers)
-    experiment = Experiment("DM-LRN", dict(model="dm_lrn_b4", pretrained=pretrained,
+    experiment = Experiment("DM-LRN", dict(model="dm_lrn_b4", pretrained=args.pretrained,
                                            loss="pairwise_log_l1", align_median=True),
                             train, test_datamodule=test)
-    results = run_experiments([experiment], out, args)
-    table = write_table(out, "scannet_test", results, paper_rows={"DM-LRN": "DM-LRN"},
+    results = run_experiments([experiment], args.out, args)
+    table = write_table(args.out, "scannet_test", results, paper_rows={"DM-LRN": "DM-LRN"},
                         smoke=args.smoke, paper_file=HERE / "paper_results.yaml")
     print(table)
     return table

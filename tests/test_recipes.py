@@ -81,6 +81,7 @@ def test_nyu_sampling_smoke(tmp_path):
 def test_kitti_table_and_scannet_cross_smoke(tmp_path):
     load("kitti_table").main(["--out", str(tmp_path / "kitti")])
     check_table(tmp_path / "kitti", "kitti_test", ["DM-LRN"])
+    assert "val_selection_cropped" in (tmp_path / "kitti" / "results.md").read_text()
     metrics = json.loads((tmp_path / "kitti" / "DM-LRN" / "metrics.json").read_text())
     assert {"rmse", "mae", "irmse", "imae"} <= set(metrics)
     load("scannet_cross").main(["--out", str(tmp_path / "scannet")])
@@ -106,7 +107,8 @@ class CrashAfterFirstEpoch(L.Callback):
 
 
 def test_interrupted_run_resumes_from_its_checkpoint(tmp_path, capsys):
-    args = resolve_budget(recipe_parser("t", epochs=2, batch_size=2).parse_args(["--epochs", "2"]))
+    parser = recipe_parser("t", epochs=2, batch_size=2)
+    args = resolve_budget(parser.parse_args(["--epochs", "2"]), "interrupted")
     args.accelerator = "cpu"
     experiment = Experiment("interrupted", dict(model="lrn_b0"), lambda: smoke_datamodule(2),
                             trainer=dict(callbacks=[CrashAfterFirstEpoch()]))
@@ -124,3 +126,22 @@ def test_interrupted_run_resumes_from_its_checkpoint(tmp_path, capsys):
     # The second epoch ran once, and the first was not repeated: no epoch lost, none done twice.
     assert final["global_step"] == 4
     assert final["loops"]["fit_loop"]["epoch_progress"]["total"]["completed"] == 2
+
+
+@pytest.mark.parametrize("source", ["sample", "matterport"])
+def test_sampling_strategies_figure(tmp_path, capsys, source):
+    argv = ["--out", str(tmp_path / "fig"), "--height", "64", "--width", "80"]
+    if source == "matterport":
+        from dataset_fixtures import write_matterport
+
+        write_matterport(tmp_path / "mp", size=(64, 80))
+        argv += ["--dataset", "matterport", "--data-root", str(tmp_path / "mp")]
+    load("sampling_strategies").main(argv)
+    printed = capsys.readouterr().out
+    png = (tmp_path / "fig" / "sampling_strategies.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = {line.split()[0] for line in printed.splitlines() if line.strip()}
+    assert {"original", "felzenszwalb", "quickshift", "slic", "uniform"} <= rows
+    # The uniform panel keeps 500 points of 64 x 80 = 5120 pixels at most (printed to 0.1 %).
+    uniform = next(line for line in printed.splitlines() if line.startswith("uniform"))
+    assert float(uniform.split()[1].rstrip("%")) <= 100 * 500 / 5120 + 0.05

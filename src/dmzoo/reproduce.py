@@ -98,17 +98,28 @@ def recipe_parser(description: str, *, epochs: int, batch_size: int,
     parser.add_argument("--devices", default="auto")
     parser.add_argument("--precision", default=precision)
     parser.add_argument("--num-workers", type=int, default=0)
+    parser.add_argument("--pretrained", default="true",
+                        help="encoder weights: 'true' (ImageNet via timm), 'false', or a local timm "
+                             "state dict (smoke runs always start from random weights)")
     parser.set_defaults(paper_epochs=epochs, paper_batch_size=batch_size)
     return parser
 
 
-def resolve_budget(args: argparse.Namespace) -> argparse.Namespace:
-    """Fill ``epochs`` and ``batch_size``: the paper's on real data, a tiny budget on the sample."""
+def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
+    """Fill in the run settings: the paper's on real data, a tiny budget on the sample.
+
+    Sets ``smoke``, ``epochs``, ``batch_size``, ``pretrained`` (a bool or a file path) and
+    ``out`` (default ``runs/<name>``, or ``runs/<name>_smoke``).
+    """
     args.smoke = args.data_root is None
     if args.epochs is None:
         args.epochs = 1 if args.smoke else args.paper_epochs
     if args.batch_size is None:
         args.batch_size = 2 if args.smoke else args.paper_batch_size
+    choice = str(args.pretrained)
+    args.pretrained = False if args.smoke else {"true": True, "false": False}.get(choice.lower(), choice)
+    if args.out is None:
+        args.out = Path("runs") / (f"{name}_smoke" if args.smoke else name)
     return args
 
 
@@ -194,7 +205,8 @@ def load_paper_table(key: str, path: Path) -> dict[str, Any]:
 
 def write_table(out: Path, table_key: str, results: Mapping[str, Mapping[str, float]], *,
                 paper_rows: Mapping[str, str], smoke: bool, paper_file: Path,
-                columns: Mapping[str, tuple[str, float]] | None = None, digits: int = 3) -> str:
+                columns: Mapping[str, tuple[str, float]] | None = None, digits: int = 3,
+                note: str | None = None) -> str:
     """Write ``results.csv`` and ``results.md`` beside the runs; return the Markdown table.
 
     Args:
@@ -206,6 +218,7 @@ def write_table(out: Path, table_key: str, results: Mapping[str, Mapping[str, fl
         columns: paper column -> (metric key, factor to the paper's unit), e.g.
             ``{"RMSE": ("rmse", 1.0), "delta_1.25": ("delta_1.25", 100.0)}``; default
             :data:`TABLE_COLUMNS` of the table.
+        note: a sentence printed under the table (e.g. what split dmzoo's figures come from).
     """
     paper = load_paper_table(table_key, paper_file)
     columns = TABLE_COLUMNS[table_key] if columns is None else columns
@@ -244,6 +257,8 @@ def write_table(out: Path, table_key: str, results: Mapping[str, Mapping[str, fl
     lines += ["", "Cells: dmzoo (paper, dmzoo - paper). Units: "
               + (", ".join(f"{k} in {v}" for k, v in paper.get("units", {}).items()) or "fractions")
               + "; other columns as printed in the paper."]
+    if note:
+        lines += ["", note]
     text = "\n".join(lines) + "\n"
     (out / "results.md").write_text(text)
     return text
