@@ -146,6 +146,13 @@ def test_predict_returns_metres():
     model = dmzoo.create_model("lrn_b0").eval()
     rgb, depth = inputs(n=1)
     torch.testing.assert_close(model.predict(rgb, depth), model(rgb, depth).exp())
+    # Median alignment: the prediction's median over valid sensor pixels becomes the sensor's,
+    # by one factor on the whole image.
+    aligned = model.predict(rgb, depth, align_median=True)
+    valid = depth > 0
+    assert float(aligned[valid].median()) == pytest.approx(float(depth[valid].median()), rel=1e-3)
+    ratio = aligned / model.predict(rgb, depth)
+    torch.testing.assert_close(ratio, torch.full_like(ratio, float(ratio.mean())), rtol=1e-4, atol=0)
 
 
 @pytest.mark.parametrize("rgb_shape,depth_shape,message", [

@@ -4,6 +4,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from dmzoo.losses import align_median_log_depth
+
 #: ImageNet statistics for RGB in [0, 1].
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -90,6 +92,5 @@ class DepthCompletionModel(nn.Module):
         """
         log_depth = self(rgb, depth, mask)
         if align_median:
-            from dmzoo.losses import align_median_log_depth
             log_depth = align_median_log_depth(log_depth, depth)
         return log_depth.exp()
