@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> None:
             for workers in args.workers:
                 rows.append((name, workers, time_epochs(build(workers), args.epochs)))
                 if workers == 0:
-                    rows.append((f"  same, torch default_collate", workers,
+                    rows.append(("  same, torch default_collate", workers,
                                  time_epochs(build(workers), args.epochs, torch_collate=True)))
     model_rate = model_step_rate(args.model_batch, args.model_steps, torch.device(args.device))
 

@@ -12,7 +12,7 @@ evaluation corruptions are fixed by a seed per view, training draws a fresh one 
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable, Mapping
+from collections.abc import Callable, Mapping
 from functools import lru_cache
 from typing import Any
 

@@ -1,7 +1,6 @@
 """The dmzoo model zoo: DM-LRN, LRN and LRN + mask with EfficientNet-B0..B4 encoders."""
-from dmzoo.models import dm_lrn as _dm_lrn  # noqa: F401  (registers the builders)
 from dmzoo.models.base import DepthCompletionModel
-from dmzoo.models.dm_lrn import DMLRN, VARIANTS, DepthHead
+from dmzoo.models.dm_lrn import DMLRN, VARIANTS, DepthHead  # importing it registers the builders
 from dmzoo.models.encoder import ENCODER_CHANNELS, ENCODER_STRIDES, EfficientNetEncoder
 from dmzoo.models.lrn import CRP, FUSE, LRNDecoder, LRNHead
 from dmzoo.models.modulation import SPADE, DecoderModulation, MaskEncoder, MaskProjection, SPADEBlock
