@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -15,6 +16,18 @@ from dmzoo.models.registry import register_model
 
 #: The three variants of the paper: (extra mask input channel, decoder modulation).
 VARIANTS = {"lrn": (False, False), "lrn_mask": (True, False), "dm_lrn": (False, True)}
+
+#: Named sets of the construction options. ``authors`` computes the function of the authors'
+#: released code and loads their checkpoints; ``timm`` is timm's native EfficientNet build
+#: with the decoder choices of dmzoo 0.1. Any option passed explicitly overrides the preset.
+BUILDS: dict[str, dict[str, Any]] = {
+    "authors": dict(encoder_family="tf_efficientnet", stem="conv7x7", taps="authors",
+                    drop_path_rate=0.2, bn_momentum=0.01, fuse_activation="relu",
+                    fuse_align_corners=True, mask_projection="scale_factor"),
+    "timm": dict(encoder_family="efficientnet", stem="in_chans", taps="stages",
+                 drop_path_rate=0.0, bn_momentum=None, fuse_activation="leaky_relu",
+                 fuse_align_corners=False, mask_projection="size"),
+}
 
 
 class DepthHead(nn.Module):
@@ -35,32 +48,54 @@ class DMLRN(DepthCompletionModel):
     Args:
         variant: ``"dm_lrn"`` (RGB + depth in, decoder modulated by the mask), ``"lrn"`` (RGB +
             depth in, plain decoder) or ``"lrn_mask"`` (RGB + depth + mask in, plain decoder).
-        encoder: timm EfficientNet name (``efficientnet_b0`` .. ``efficientnet_b4``).
-        pretrained: ``False``, ``True`` (ImageNet from the timm hub) or a local state-dict path.
+        backbone: EfficientNet size, 0..4.
+        build: ``"authors"`` (default) or ``"timm"``, the preset of the options below.
+        pretrained: ``False``, ``True`` (ImageNet from the timm hub) or a local timm state dict.
         decoder_width: LRN channels at stride 32 (256).
-        negative_slope: slope of every decoder LeakyReLU (0.2).
+        negative_slope: slope of the decoder's LeakyReLUs (0.2).
         mask_offset: added to the mask before the mask encoder (1.0, as the authors' code).
+        encoder_family: ``"tf_efficientnet"`` (TF "same" padding, BN eps 1e-3) or
+            ``"efficientnet"`` (symmetric padding, BN eps 1e-5).
+        stem, taps, drop_path_rate, bn_momentum: see :class:`EfficientNetEncoder`.
+        fuse_activation, fuse_align_corners: see :class:`LRNDecoder`.
+        mask_projection: see :class:`MaskProjection`.
         **normalization: ``rgb_mean``, ``rgb_std``, ``depth_mean``, ``depth_std`` (see base).
     """
 
-    def __init__(self, variant: str = "dm_lrn", encoder: str = "efficientnet_b0",
+    def __init__(self, variant: str = "dm_lrn", backbone: int = 0, build: str = "authors",
                  pretrained: bool | str | Path = False, decoder_width: int = 256,
-                 negative_slope: float = 0.2, mask_offset: float = 1.0, **normalization) -> None:
+                 negative_slope: float = 0.2, mask_offset: float = 1.0,
+                 encoder_family: str | None = None, stem: str | None = None,
+                 taps: str | tuple[int, ...] | None = None, drop_path_rate: float | None = None,
+                 bn_momentum: float | None | str = "preset", fuse_activation: str | None = None,
+                 fuse_align_corners: bool | None = None, mask_projection: str | None = None,
+                 **normalization) -> None:
         super().__init__(**normalization)
         if variant not in VARIANTS:
             raise ValueError(f"unknown variant {variant!r}; choose one of {sorted(VARIANTS)}")
-        self.variant = variant
+        if build not in BUILDS:
+            raise ValueError(f"unknown build {build!r}; choose one of {sorted(BUILDS)}")
+        given = dict(encoder_family=encoder_family, stem=stem, taps=taps,
+                     drop_path_rate=drop_path_rate, fuse_activation=fuse_activation,
+                     fuse_align_corners=fuse_align_corners, mask_projection=mask_projection)
+        options = dict(BUILDS[build], **{k: v for k, v in given.items() if v is not None})
+        if bn_momentum != "preset":
+            options["bn_momentum"] = bn_momentum
+        self.variant, self.build, self.options = variant, build, options
         self.mask_input, self.modulated = VARIANTS[variant]
-        self.encoder = EfficientNetEncoder(encoder, in_chans=5 if self.mask_input else 4,
-                                           pretrained=pretrained)
-        self.decoder = LRNDecoder(self.encoder.channels, decoder_width, negative_slope)
+        self.encoder = EfficientNetEncoder(
+            f"{options['encoder_family']}_b{backbone}", in_chans=5 if self.mask_input else 4,
+            pretrained=pretrained, stem=options["stem"], taps=options["taps"],
+            drop_path_rate=options["drop_path_rate"], bn_momentum=options["bn_momentum"])
+        self.decoder = LRNDecoder(self.encoder.channels, decoder_width,
+                                  options["fuse_activation"], options["fuse_align_corners"],
+                                  negative_slope)
         last = self.decoder.channels[-1]
         if self.modulated:
-            self.modulation = DecoderModulation(self.decoder.channels,
-                                                mask_channels=(*self.decoder.channels, last, last // 2),
-                                                head_channels=(last // 2, last // 2),
-                                                negative_slope=negative_slope,
-                                                mask_offset=mask_offset)
+            self.modulation = DecoderModulation(
+                self.decoder.channels, mask_channels=(*self.decoder.channels, last, last // 2),
+                head_channels=(last // 2, last // 2), negative_slope=negative_slope,
+                mask_offset=mask_offset, projection=options["mask_projection"])
             self.head = DepthHead(last // 2)
         else:
             self.head = LRNHead(last, negative_slope)
@@ -81,8 +116,7 @@ class DMLRN(DepthCompletionModel):
 
 def _builder(variant: str, backbone: int):
     def build(pretrained: bool | str | Path = False, **overrides) -> DMLRN:
-        overrides.setdefault("encoder", f"efficientnet_b{backbone}")
-        return DMLRN(variant=variant, pretrained=pretrained, **overrides)
+        return DMLRN(variant=variant, backbone=backbone, pretrained=pretrained, **overrides)
 
     build.__name__ = f"{variant}_b{backbone}"
     build.__doc__ = (f"{variant.upper().replace('_', '-')} with an EfficientNet-B{backbone} encoder "

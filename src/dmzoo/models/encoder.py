@@ -1,67 +1,166 @@
-"""The EfficientNet encoder of DM-LRN, tapped at strides 4, 8, 16 and 32."""
+"""The EfficientNet encoder of DM-LRN, tapped at strides 4, 8, 16 and 32.
+
+Two builds share this class (see ``docs/models.md``):
+
+- ``authors`` (the default): timm's TF-ported ``tf_efficientnet_bX`` ("same" padding, batch norm
+  eps 1e-3, momentum 0.01, drop-connect rising to 0.2), an extra 7x7 stem convolution that maps
+  the 4 or 5 input channels to RGB in front of the ImageNet stem, and taps after the authors'
+  fixed block counts. This is the function of the authors' released checkpoints.
+- ``timm``: timm's ``efficientnet_bX`` with its stem adapted to the extra channels by
+  ``in_chans`` and taps at the stage ends.
+"""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import timm
 import torch
+from timm.models._manipulate import adapt_input_conv
 from torch import nn
 
-#: Channels of the four taps (strides 4, 8, 16, 32) of each backbone, from DESIGN.md section 1.
-ENCODER_CHANNELS: dict[str, tuple[int, int, int, int]] = {
-    "efficientnet_b0": (24, 40, 112, 320),
-    "efficientnet_b1": (24, 40, 112, 320),
-    "efficientnet_b2": (24, 48, 120, 352),
-    "efficientnet_b3": (32, 48, 136, 384),
-    "efficientnet_b4": (32, 56, 160, 448),
+from dmzoo.checkpoint_io import read_checkpoint
+
+#: Channels of the four taps (strides 4, 8, 16, 32) of each backbone.
+ENCODER_CHANNELS: dict[int, tuple[int, int, int, int]] = {
+    0: (24, 40, 112, 320),
+    1: (24, 40, 112, 320),
+    2: (24, 48, 120, 352),
+    3: (32, 48, 136, 384),
+    4: (32, 56, 160, 448),
 }
 ENCODER_STRIDES = (4, 8, 16, 32)
+#: The authors' taps: 1-based counts of blocks, over the flat block list, after which a feature
+#: map is taken. For B1..B4 they are the stage ends; for B0 the stride-8 and stride-16 taps come
+#: after the first block of their stage.
+AUTHORS_TAPS: dict[int, tuple[int, int, int, int]] = {
+    0: (3, 4, 9, 16),
+    1: (5, 8, 16, 23),
+    2: (5, 8, 16, 23),
+    3: (5, 8, 18, 26),
+    4: (6, 10, 22, 32),
+}
+
+
+def backbone_index(name: str) -> int:
+    """The B-number of a timm EfficientNet name (``tf_efficientnet_b4`` -> 4)."""
+    suffix = name.rsplit("_b", 1)[-1]
+    if not suffix.isdigit() or int(suffix) not in ENCODER_CHANNELS:
+        raise ValueError(f"unsupported encoder {name!r}; use efficientnet_b0..b4 or "
+                         "tf_efficientnet_b0..b4")
+    return int(suffix)
+
+
+class InputStem(nn.Module):
+    """The authors' extra stem: conv 7x7 (``in_chans`` -> 3, bias) + BatchNorm + ReLU.
+
+    It maps RGB + depth (+ mask) to a 3-channel image for the ImageNet RGB stem behind it.
+    """
+
+    def __init__(self, in_chans: int, bn_momentum: float = 0.1) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(in_chans, 3, 7, padding=3)
+        self.bn = nn.BatchNorm2d(3, momentum=bn_momentum)
+        self.act = nn.ReLU()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.act(self.bn(self.conv(x)))
 
 
 class EfficientNetEncoder(nn.Module):
-    """A timm EfficientNet returning its stride 4, 8, 16 and 32 feature maps.
-
-    The extra input channels (depth, and the mask for ``lrn_mask``) are handled by timm's
-    ``in_chans``, which, when ImageNet weights are loaded, adapts the pretrained RGB stem by
-    repeating and rescaling its filters. This is the cleaner equivalent of the authors' extra
-    7x7 stem convolution.
+    """A timm EfficientNet returning four feature maps, at strides 4, 8, 16 and 32.
 
     Args:
-        name: a timm EfficientNet name, e.g. ``efficientnet_b0`` or the TF-ported
-            ``tf_efficientnet_b4`` (the authors' "same"-padding variant).
+        name: timm model name, ``tf_efficientnet_bX`` (the authors') or ``efficientnet_bX``.
         in_chans: input channels (4 for RGB + depth, 5 with the mask).
-        pretrained: ``False`` (random init), ``True`` (ImageNet weights from the timm hub) or a
-            path to a local timm state dict (``.pth``/``.bin``/``.safetensors``).
+        pretrained: ``False`` (random init), ``True`` (ImageNet weights from the timm hub) or
+            the path of a local timm state dict of ``name``.
+        stem: ``"conv7x7"`` puts the authors' :class:`InputStem` in front of the RGB stem;
+            ``"in_chans"`` widens timm's stem to ``in_chans`` (pretrained filters repeated and
+            rescaled).
+        taps: ``"authors"`` (:data:`AUTHORS_TAPS`), ``"stages"`` (the ends of the stride-4, 8,
+            16 and 32 stages, timm's ``features_only`` taps) or four explicit 1-based block counts.
+        drop_path_rate: drop-connect rate of the last block, rising linearly from 0 (0.2).
+        bn_momentum: momentum of the encoder's batch norms, ``None`` for timm's 0.1 (0.01).
     """
 
-    def __init__(self, name: str = "efficientnet_b0", in_chans: int = 4,
-                 pretrained: bool | str | Path = False) -> None:
+    def __init__(self, name: str = "tf_efficientnet_b0", in_chans: int = 4,
+                 pretrained: bool | str | Path = False, stem: str = "conv7x7",
+                 taps: str | Sequence[int] = "authors", drop_path_rate: float = 0.2,
+                 bn_momentum: float | None = 0.01) -> None:
         super().__init__()
-        kwargs = dict(features_only=True, in_chans=in_chans, out_indices=(1, 2, 3, 4))
-        if isinstance(pretrained, (str, Path)):
+        if stem not in ("conv7x7", "in_chans"):
+            raise ValueError(f"stem must be 'conv7x7' or 'in_chans', got {stem!r}")
+        index = backbone_index(name)
+        bn = {} if bn_momentum is None else {"bn_momentum": bn_momentum}
+        body_chans = 3 if stem == "conv7x7" else in_chans
+        body = self._create(name, body_chans, pretrained, drop_path_rate=drop_path_rate, **bn)
+        self.stem = InputStem(in_chans, bn_momentum or 0.1) if stem == "conv7x7" else nn.Identity()
+        self.conv_stem, self.bn1, self.blocks = body.conv_stem, body.bn1, body.blocks
+        stage_ends = torch.tensor([len(s) for s in self.blocks]).cumsum(0).tolist()
+        if taps == "authors":
+            taps = AUTHORS_TAPS[index]
+        elif taps == "stages":
+            taps = (stage_ends[1], stage_ends[2], stage_ends[4], stage_ends[6])
+        self.taps = tuple(int(t) for t in taps)
+        if len(self.taps) != 4 or sorted(set(self.taps)) != list(self.taps) or not (
+                1 <= self.taps[0] and self.taps[-1] <= stage_ends[-1]):
+            raise ValueError(f"taps must be four increasing block counts in 1..{stage_ends[-1]} "
+                             f"(or 'authors' / 'stages'), got {taps!r}")
+        self.in_chans = in_chans
+        flat = [block for stage in self.blocks for block in stage]
+        self.channels = tuple(self._out_channels(flat[t - 1]) for t in self.taps)
+        self.strides = ENCODER_STRIDES
+
+    @staticmethod
+    def _out_channels(block: nn.Module) -> int:
+        last_bn = [m for m in block.modules() if isinstance(m, nn.BatchNorm2d)][-1]
+        return last_bn.num_features
+
+    @staticmethod
+    def _create(name: str, in_chans: int, pretrained: bool | str | Path, **kwargs) -> nn.Module:
+        if pretrained is True:
+            try:
+                return timm.create_model(name, pretrained=True, in_chans=in_chans, **kwargs)
+            except (OSError, RuntimeError, ConnectionError) as err:
+                raise RuntimeError(
+                    f"could not download ImageNet weights for {name!r} ({type(err).__name__}: "
+                    f"{err}). Without network access, pass a local timm state dict instead: "
+                    f"create_model(..., pretrained='path/to/{name}.pth'), or pretrained=False "
+                    "for random initialisation.") from err
+        model = timm.create_model(name, pretrained=False, in_chans=in_chans, **kwargs)
+        if pretrained:
             path = Path(pretrained)
             if not path.is_file():
                 raise FileNotFoundError(
-                    f"pretrained weights file {str(path)!r} does not exist; pass the path of a timm "
-                    f"state dict for {name!r} (for example one saved with "
-                    f"torch.save(timm.create_model({name!r}, pretrained=True).state_dict(), path))")
-            kwargs.update(pretrained=True, pretrained_cfg_overlay=dict(file=str(path)))
-        else:
-            kwargs.update(pretrained=bool(pretrained))
-        try:
-            self.body = timm.create_model(name, **kwargs)
-        except (OSError, RuntimeError, ConnectionError) as err:
-            if pretrained is True:
-                raise RuntimeError(
-                    f"could not download ImageNet weights for {name!r} ({type(err).__name__}: {err}). "
-                    "Without network access, pass a local timm state dict instead: "
-                    "create_model(..., pretrained='path/to/weights.pth'), or pretrained=False "
-                    "for random initialisation.") from err
-            raise
-        self.channels: tuple[int, ...] = tuple(self.body.feature_info.channels())
-        self.strides: tuple[int, ...] = tuple(self.body.feature_info.reduction())
-        self.in_chans = in_chans
+                    f"pretrained weights file {str(path)!r} does not exist; pass the path of a "
+                    f"timm state dict for {name!r} (for example one saved with torch.save("
+                    f"timm.create_model({name!r}, pretrained=True).state_dict(), path))")
+            state = read_checkpoint(path, what=f"{name} encoder weights")
+            state = state.get("state_dict", state) if isinstance(state, dict) else state
+            if in_chans != 3 and "conv_stem.weight" in state:
+                state = dict(state, **{"conv_stem.weight": adapt_input_conv(
+                    in_chans, state["conv_stem.weight"])})
+            result = model.load_state_dict(state, strict=False)
+            body_missing = [k for k in result.missing_keys if not k.startswith(
+                ("classifier", "conv_head", "bn2"))]
+            if body_missing or len(result.unexpected_keys) > 0:
+                raise ValueError(
+                    f"{str(path)!r} is not a timm state dict of {name!r}: "
+                    f"{len(body_missing)} missing keys (e.g. {body_missing[:3]}), "
+                    f"{len(result.unexpected_keys)} unexpected (e.g. {result.unexpected_keys[:3]})")
+        return model
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
-        """Return the feature maps at strides 4, 8, 16, 32 (sizes ceil(H / stride))."""
-        return self.body(x)
+        """Return the feature maps after blocks ``taps`` (sizes about H / 4, ..., H / 32)."""
+        x = self.bn1(self.conv_stem(self.stem(x)))
+        features, count = [], 0
+        for stage in self.blocks:
+            for block in stage:
+                x = block(x)
+                count += 1
+                if count in self.taps:
+                    features.append(x)
+                    if count == self.taps[-1]:
+                        return features
+        return features

@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dmzoo.models.lrn import conv1x1, conv3x3, resize_to
+from dmzoo.models.lrn import conv1x1, conv3x3, half_size, resize
 
 
 class MaskEncoder(nn.Module):
@@ -34,7 +34,7 @@ class SPADE(nn.Module):
 
     The normalisation is a BatchNorm without affine parameters (the paper's batch mean and biased
     standard deviation per channel); ``gamma`` and ``beta`` are 3x3 convolutions of the mask
-    features without bias, resized to the input's size.
+    features without bias, resized bilinearly to the input's size.
     """
 
     def __init__(self, channels: int, mask_channels: int) -> None:
@@ -44,7 +44,7 @@ class SPADE(nn.Module):
         self.beta = conv3x3(mask_channels, channels, bias=False)
 
     def forward(self, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
-        m = resize_to(mask_features, x)
+        m = resize(mask_features, x.shape[-2:])
         return (1 + self.gamma(m)) * self.norm(x) + self.beta(m)
 
 
@@ -74,15 +74,38 @@ class SPADEBlock(nn.Module):
 
 
 class MaskProjection(nn.Module):
-    """Resize the shared 64-channel mask features to one decoder scale, then conv3x3 + LReLU."""
+    """Bring the shared 64-channel mask features to one decoder scale: resize, conv3x3, LReLU.
 
-    def __init__(self, in_channels: int, out_channels: int, negative_slope: float = 0.2) -> None:
+    Args:
+        stride: the decoder scale's stride (32, 16, 8, 4, 2 or 1).
+        mode: ``"scale_factor"`` (the authors'): resize by ``1 / stride``, then a 3x3 convolution
+            without padding (the SPADE layers resize the result to their input's size). Inputs
+            under ``3 * stride`` pixels, where the authors' model fails, are replicate-padded
+            to that size first;
+            ``"size"``: resize to the decoder map's size, then a padded 3x3 convolution.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, stride: int,
+                 mode: str = "scale_factor", negative_slope: float = 0.2) -> None:
         super().__init__()
-        self.conv = conv3x3(in_channels, out_channels)
+        if mode not in ("scale_factor", "size"):
+            raise ValueError(f"mask projection mode must be 'scale_factor' or 'size', got {mode!r}")
+        self.stride, self.mode = stride, mode
+        self.conv = conv3x3(in_channels, out_channels, padding=0 if mode == "scale_factor" else 1)
         self.act = nn.LeakyReLU(negative_slope)
 
     def forward(self, mask_features: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
-        return self.act(self.conv(resize_to(mask_features, ref)))
+        if self.mode == "size":
+            return self.act(self.conv(resize(mask_features, ref.shape[-2:])))
+        # Below 3 * stride pixels the authors' model cannot run (the unpadded convolution would
+        # see fewer than 3 pixels): replicate-pad up to that size there, a no-op elsewhere.
+        s = self.stride
+        pad_h = torch.sym_max(0, 3 * s - mask_features.shape[-2])
+        pad_w = torch.sym_max(0, 3 * s - mask_features.shape[-1])
+        m = F.pad(mask_features, (0, pad_w, 0, pad_h), mode="replicate")
+        if s > 1:
+            m = F.interpolate(m, scale_factor=1 / s, mode="bilinear", align_corners=False)
+        return self.act(self.conv(m))
 
 
 class DecoderModulation(nn.Module):
@@ -90,14 +113,21 @@ class DecoderModulation(nn.Module):
 
     Four blocks follow the four CRPs (channels ``decoder_channels``, strides 32, 16, 8, 4); two
     more, each after a x2 upsampling, bring the map back to full resolution (32 -> 16, 16 -> 16).
-    Each block gets the mask features resized to its scale and projected to ``mask_channels[i]``
-    (256, 128, 64, 32, 32, 16).
+    Each block gets the mask features brought to its scale and projected to ``mask_channels[i]``
+    (256, 128, 64, 32, 32, 16) by a :class:`MaskProjection`.
+
+    Args:
+        projection: the projections' ``mode`` (see :class:`MaskProjection`).
+        upsample_align_corners: ``align_corners`` of the two x2 bilinear upsamplings.
     """
+
+    STRIDES = (32, 16, 8, 4, 2, 1)
 
     def __init__(self, decoder_channels: Sequence[int] = (256, 128, 64, 32),
                  mask_channels: Sequence[int] = (256, 128, 64, 32, 32, 16),
                  head_channels: Sequence[int] = (16, 16), mask_features: int = 64,
-                 negative_slope: float = 0.2, mask_offset: float = 1.0) -> None:
+                 negative_slope: float = 0.2, mask_offset: float = 1.0,
+                 projection: str = "scale_factor", upsample_align_corners: bool = False) -> None:
         super().__init__()
         if len(mask_channels) != len(decoder_channels) + len(head_channels):
             raise ValueError("mask_channels needs one entry per SPADE block "
@@ -106,11 +136,13 @@ class DecoderModulation(nn.Module):
         outs = list(decoder_channels) + list(head_channels)
         self.mask_encoder = MaskEncoder(out_channels=mask_features, negative_slope=negative_slope,
                                         mask_offset=mask_offset)
-        self.projections = nn.ModuleList(MaskProjection(mask_features, c, negative_slope)
-                                         for c in mask_channels)
+        self.projections = nn.ModuleList(
+            MaskProjection(mask_features, c, s, projection, negative_slope)
+            for c, s in zip(mask_channels, self.STRIDES))
         self.blocks = nn.ModuleList(SPADEBlock(i, o, m, negative_slope)
                                     for i, o, m in zip(ins, outs, mask_channels))
         self.num_decoder_blocks = len(decoder_channels)
+        self.upsample_align_corners = upsample_align_corners
 
     def block(self, index: int, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
         """Apply SPADE block ``index`` to ``x``, modulated by the shared mask features."""
@@ -118,10 +150,10 @@ class DecoderModulation(nn.Module):
 
     def upsample(self, x: torch.Tensor, mask_features: torch.Tensor,
                  size: tuple[int, int]) -> torch.Tensor:
-        """The last two blocks: stride 4 -> up x2 -> block -> up to ``size`` (H, W) -> block."""
-        first = self.num_decoder_blocks
-        half = (-(-size[0] // 2), -(-size[1] // 2))
-        x = self.block(first, F.interpolate(x, size=half, mode="bilinear", align_corners=False),
-                       mask_features)
-        return self.block(first + 1, F.interpolate(x, size=size, mode="bilinear",
-                                                   align_corners=False), mask_features)
+        """The last two blocks: stride 4 -> up to ceil(H/2) -> block -> up to ``size`` -> block.
+
+        Going to explicit sizes keeps the output at the input's H x W for any size.
+        """
+        first, corners = self.num_decoder_blocks, self.upsample_align_corners
+        x = self.block(first, resize(x, half_size(size), corners), mask_features)
+        return self.block(first + 1, resize(x, size, corners), mask_features)

@@ -1,0 +1,115 @@
+"""The authors' checkpoint format: recognise it and convert its keys to dmzoo's.
+
+The authors' code (``SamsungLabs/saic_depth_completion``) saves
+``{"model": state_dict, "optimizer": ..., "scheduler": ...}``, with every key prefixed by
+``model.`` and the encoder in ``efficientnet_pytorch``'s naming. The conversion is a pure
+renaming: every tensor keeps its values, and a key left over on either side is an error.
+"""
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+
+import torch
+from torch import nn
+
+#: Per-module renames of the decoder and modulation branch: authors' name -> dmzoo's.
+_DECODER_RULES: tuple[tuple[str, str], ...] = (
+    (r"^stem\.0\.", "encoder.stem.conv."),
+    (r"^stem\.1\.", "encoder.stem.bn."),
+    (r"^backbone\._conv_stem\.", "encoder.conv_stem."),
+    (r"^backbone\._bn0\.", "encoder.bn1."),
+    (r"^adapt([1-4])\.", lambda m: f"decoder.adapt.{int(m[1]) - 1}."),
+    (r"^crp([1-4])\.([1-4])_crp\.", lambda m: f"decoder.crp.{int(m[1]) - 1}.convs.{int(m[2]) - 1}."),
+    (r"^fusion_32x16\.conv1\.", "decoder.fuse.0.skip."),
+    (r"^fusion_32x16\.conv2\.", "decoder.fuse.0.deep."),
+    (r"^fusion_16x8\.conv1\.", "decoder.fuse.1.skip."),
+    (r"^fusion_16x8\.conv2\.", "decoder.fuse.1.deep."),
+    (r"^fusion_8x4\.conv1\.", "decoder.fuse.2.skip."),
+    (r"^fusion_8x4\.conv2\.", "decoder.fuse.2.deep."),
+    (r"^mask_encoder\.feature_extractor\.", "modulation.mask_encoder.net."),
+    (r"^mask_encoder\.predictors\.(\d)\.0\.", r"modulation.projections.\1.conv."),
+    (r"^modulation(32|16|8|4|4_1|4_2)\.(.*)$", lambda m: f"modulation.blocks.{_BLOCKS[m[1]]}."
+        + _spade_block_key(m[2])),
+    (r"^predictor\.0\.", "head.depthwise."),  # DM-LRN's head
+    (r"^predictor\.1\.", "head.out."),
+    (r"^predictor\.", "head.stage2.4."),  # LRN's head: convs.0..3 then predictor
+    (r"^convs\.0\.", "head.stage1.0."),
+    (r"^convs\.1\.", "head.stage1.2."),
+    (r"^convs\.2\.", "head.stage2.0."),
+    (r"^convs\.3\.", "head.stage2.2."),
+)
+_BLOCKS = {"32": 0, "16": 1, "8": 2, "4": 3, "4_1": 4, "4_2": 5}
+#: efficientnet_pytorch's block parts -> timm's, for blocks with and without an expansion.
+_EXPANDED = {"_expand_conv": "conv_pw", "_bn0": "bn1", "_depthwise_conv": "conv_dw", "_bn1": "bn2",
+             "_se_reduce": "se.conv_reduce", "_se_expand": "se.conv_expand",
+             "_project_conv": "conv_pwl", "_bn2": "bn3"}
+_DEPTHWISE = {"_depthwise_conv": "conv_dw", "_bn1": "bn1", "_se_reduce": "se.conv_reduce",
+              "_se_expand": "se.conv_expand", "_project_conv": "conv_pw", "_bn2": "bn2"}
+
+
+def _spade_block_key(rest: str) -> str:
+    rest = re.sub(r"^modulation([12])\.bn\.", r"spade\1.norm.", rest)
+    rest = re.sub(r"^modulation([12])\.", r"spade\1.", rest)
+    return re.sub(r"^residual\.", "shortcut.", rest)
+
+
+def is_authors_checkpoint(obj: object) -> bool:
+    """Whether ``obj`` is the authors' ``{"model": state_dict, ...}`` with ``model.`` keys."""
+    return (isinstance(obj, Mapping) and isinstance(obj.get("model"), Mapping)
+            and len(obj["model"]) > 0
+            and all(isinstance(k, str) and k.startswith("model.") for k in obj["model"]))
+
+
+def authors_key(key: str, stages: list[int]) -> str:
+    """The dmzoo name of one authors' key (without its ``model.`` prefix).
+
+    Args:
+        stages: the number of blocks in each encoder stage, which places the authors' flat
+            block index in timm's ``blocks.<stage>.<block>``.
+    """
+    block = re.match(r"^backbone\._blocks\.(\d+)\.(_\w+)\.(.*)$", key)
+    if block:
+        index, part, leaf = int(block[1]), block[2], block[3]
+        stage = 0
+        while index >= stages[stage]:
+            index -= stages[stage]
+            stage += 1
+        names = _DEPTHWISE if stage == 0 else _EXPANDED
+        if part not in names:
+            raise KeyError(key)
+        return f"encoder.blocks.{stage}.{index}.{names[part]}.{leaf}"
+    for pattern, replacement in _DECODER_RULES:
+        if re.match(pattern, key):
+            return re.sub(pattern, replacement, key)
+    raise KeyError(key)
+
+
+def convert_authors_state_dict(state_dict: Mapping[str, torch.Tensor], model: nn.Module
+                               ) -> dict[str, torch.Tensor]:
+    """Rename an authors' ``snapshot["model"]`` state dict into ``model``'s key names.
+
+    Raises:
+        ValueError: keys that have no place in ``model``, or ``model`` keys the file lacks, or
+            a shape mismatch; the message gives counts and examples, which tells a file of
+            another variant or backbone apart.
+    """
+    stages = [len(stage) for stage in model.encoder.blocks]
+    # The first stage of every EfficientNet has no expansion convolution (a depthwise block).
+    expected = model.state_dict()
+    converted, unknown = {}, []
+    for key, value in state_dict.items():
+        bare = key[len("model."):] if key.startswith("model.") else key
+        try:
+            converted[authors_key(bare, stages)] = value
+        except (KeyError, IndexError):
+            unknown.append(key)
+    unexpected = unknown + [k for k in converted if k not in expected]
+    missing = [k for k in expected if k not in converted]
+    wrong = [k for k in converted if k in expected and converted[k].shape != expected[k].shape]
+    if unexpected or missing or wrong:
+        raise ValueError(
+            f"the authors' checkpoint does not fit this model: {len(unexpected)} keys without a "
+            f"place (e.g. {unexpected[:2]}), {len(missing)} model keys missing (e.g. "
+            f"{missing[:2]}), {len(wrong)} shape mismatches (e.g. {wrong[:2]})")
+    return converted
