@@ -18,6 +18,7 @@ Other subcommands::
 
     dmzoo verify-data <dataset> <root> [...]            # see dmzoo.data.verify
     dmzoo export  --checkpoint run.ckpt --format onnx|torchscript [--output model.onnx]
+    dmzoo convert dm-lrn_b4.pth dm_lrn_b4.ckpt          # an authors' release file -> checkpoint
     dmzoo predict --checkpoint run.ckpt --input <folder with rgb/ depth/> --output <folder>
                   [--intrinsics FX FY CX CY] [--depth-scale 1000] [--png-scale 1000]
 
@@ -50,7 +51,7 @@ DATAMODULES: dict[str, str] = {
     "kitti": "dmzoo.data.kitti.KittiDepthCompletionDataModule",
     "folder": "dmzoo.data.folder.RGBDFolderDataModule",
 }
-EXTRA_SUBCOMMANDS = ("verify-data", "export")
+EXTRA_SUBCOMMANDS = ("verify-data", "export", "convert")
 
 
 class DmzooArgumentParser(LightningArgumentParser):
@@ -79,7 +80,7 @@ class DmzooCLI(LightningCLI):
     def __init__(self, args: Sequence[str] | None = None, **kwargs: Any) -> None:
         kwargs.setdefault("save_config_kwargs", {"overwrite": True})
         kwargs.setdefault("parser_kwargs", {"description": __doc__.split("\n\n")[0] + " Also: dmzoo "
-                                            "verify-data | export | predict --input (see dmzoo.cli)."})
+                                            "verify-data | export | convert | predict --input (see dmzoo.cli)."})
         super().__init__(DepthCompletionModule, L.LightningDataModule, subclass_mode_model=True,
                          subclass_mode_data=True, parser_class=DmzooArgumentParser, args=args,
                          auto_configure_optimizers=False, **kwargs)
@@ -163,6 +164,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return verify_main(args[1:])
     if args and args[0] == "export":
         return export_main(args[1:])
+    if args and args[0] == "convert":
+        from dmzoo.convert import main as convert_main
+
+        return convert_main(args[1:])
     if args and args[0] == "predict" and any(a == "--input" or a.startswith("--input=") for a in args[1:]):
         return predict_folder_main(args[1:])
     DmzooCLI(args=None if argv is None else args)

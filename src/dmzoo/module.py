@@ -30,9 +30,10 @@ class LossSpec(str):
 
 
 def check_model_name(value: object) -> str:
-    """Return ``value`` if it names a registered model, else raise listing the valid names."""
-    if not isinstance(value, str) or value not in list_models():
-        raise ValueError(f"unknown model {value!r}; valid choices: {', '.join(list_models())}")
+    """Return ``value`` if it names a registered model or pretrained tag, else raise listing them."""
+    if not isinstance(value, str) or value not in list_models() + list_models(pretrained=True):
+        raise ValueError(f"unknown model {value!r}; valid choices: {', '.join(list_models())}, "
+                         f"or a pretrained tag: {', '.join(list_models(pretrained=True))}")
     return str(value)
 
 
@@ -70,8 +71,12 @@ class DepthCompletionModule(L.LightningModule):
         loss: a loss name (``dmzoo.losses.list_losses()``) or a weighted mapping such as
             ``{"pairwise_log_l1": 1.0, "log_l1": 0.1}``.
         lr, betas, weight_decay: Adam's settings; the paper uses 1e-4, (0.9, 0.999) and none.
-        pretrained: encoder weights: ``False``, ``True`` (ImageNet via timm) or a local file. Not
-            reapplied by :meth:`load_from_checkpoint`, whose weights come from the checkpoint.
+        pretrained: for a plain model name, encoder weights: ``False``, ``True`` (ImageNet via
+            timm) or a local file. For a pretrained tag (``dm_lrn_b4.mp3d``), ``True`` starts
+            from the authors' trained weights. Not reapplied by :meth:`load_from_checkpoint`,
+            whose weights come from the checkpoint.
+        init_weights: starting weights of the whole model, read weights-only (an authors' release
+            file, a dmzoo checkpoint or a state dict): the start of a fine-tune.
         model_kwargs: constructor overrides of the model (e.g. ``{"decoder_width": 128}``).
         align_median: at validation, test and prediction, shift each log prediction so its
             median over the valid sensor pixels equals the sensor's (no ground truth used). Pins
@@ -91,10 +96,12 @@ class DepthCompletionModule(L.LightningModule):
                  weight_decay: float = 0.0, pretrained: bool | str = False,
                  model_kwargs: Mapping[str, Any] | None = None, align_median: bool = False,
                  metrics: str | None = None, channels_last: bool = False,
-                 compile_model: bool | Mapping[str, Any] = False) -> None:
+                 compile_model: bool | Mapping[str, Any] = False,
+                 init_weights: str | None = None) -> None:
         super().__init__()
         self.save_hyperparameters()
-        self.model = create_model(model, pretrained=pretrained, **dict(model_kwargs or {}))
+        self.model = create_model(model, pretrained=pretrained, checkpoint_path=init_weights,
+                                  **dict(model_kwargs or {}))
         if channels_last:
             self.model.to(memory_format=torch.channels_last)
         self.loss = build_loss(dict(loss) if isinstance(loss, Mapping) else loss)
@@ -114,6 +121,7 @@ class DepthCompletionModule(L.LightningModule):
     def load_from_checkpoint(cls, checkpoint_path: str | Path, **kwargs: Any) -> DepthCompletionModule:
         """Rebuild the module from a checkpoint; encoder weights are not fetched again."""
         kwargs.setdefault("pretrained", False)
+        kwargs.setdefault("init_weights", None)  # the starting weights are in the checkpoint
         if "model" in kwargs:  # Lightning merges kwargs into the saved hparams: compare first
             saved = torch.load(checkpoint_path, map_location="cpu", weights_only=False, mmap=True)
             cls._check_checkpoint_model(saved, kwargs["model"])

@@ -1,12 +1,16 @@
 """The dmzoo model zoo: DM-LRN, LRN and LRN + mask with EfficientNet-B0..B4 encoders."""
 from dmzoo.models.base import DepthCompletionModel
-from dmzoo.models.dm_lrn import DMLRN, VARIANTS, DepthHead  # importing it registers the builders
-from dmzoo.models.encoder import AUTHORS_TAPS, ENCODER_CHANNELS, ENCODER_STRIDES, EfficientNetEncoder, InputStem
+from dmzoo.models.dm_lrn import BUILDS, DMLRN, VARIANTS, DepthHead  # importing it registers the builders
+from dmzoo.models.encoder import (AUTHORS_TAPS, ENCODER_CHANNELS, ENCODER_STRIDES,
+                                  EfficientNetEncoder, InputStem)
 from dmzoo.models.lrn import CRP, FUSE, LRNDecoder, LRNHead
 from dmzoo.models.modulation import SPADE, DecoderModulation, MaskEncoder, MaskProjection, SPADEBlock
+from dmzoo.models.pretrained import PRETRAINED, PretrainedTag
 from dmzoo.models.registry import create_model, list_models, register_model
+from dmzoo.models.weights import ModelWeights, load_weights, read_model_weights
 
-__all__ = ["CRP", "DMLRN", "ENCODER_CHANNELS", "ENCODER_STRIDES", "FUSE", "SPADE", "VARIANTS",
+__all__ = ["AUTHORS_TAPS", "BUILDS", "CRP", "DMLRN", "ENCODER_CHANNELS", "ENCODER_STRIDES", "FUSE",
+           "PRETRAINED", "SPADE", "VARIANTS", "InputStem", "ModelWeights", "PretrainedTag",
            "DecoderModulation", "DepthCompletionModel", "DepthHead", "EfficientNetEncoder",
            "LRNDecoder", "LRNHead", "MaskEncoder", "MaskProjection", "SPADEBlock", "create_model",
-           "list_models", "register_model"]
+           "list_models", "load_weights", "read_model_weights", "register_model"]

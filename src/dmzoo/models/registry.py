@@ -3,8 +3,12 @@ from __future__ import annotations
 
 import fnmatch
 from collections.abc import Callable
+from pathlib import Path
 
 from torch import nn
+
+from dmzoo.models.pretrained import PRETRAINED, download_pretrained
+from dmzoo.models.weights import load_weights, read_model_weights
 
 _MODELS: dict[str, Callable[..., nn.Module]] = {}
 
@@ -19,20 +23,42 @@ def register_model(name: str) -> Callable[[Callable[..., nn.Module]], Callable[.
     return decorator
 
 
-def list_models(pattern: str = "*") -> list[str]:
-    """Registered model names matching a shell-style ``pattern``, sorted."""
-    return sorted(n for n in _MODELS if fnmatch.fnmatch(n, pattern))
+def list_models(pattern: str = "*", pretrained: bool = False) -> list[str]:
+    """Registered names matching a shell-style ``pattern``, sorted.
+
+    With ``pretrained=True``, the names with trained weights, with their tags
+    (``dm_lrn_b4.mp3d``, ...).
+    """
+    names = PRETRAINED if pretrained else _MODELS
+    return sorted(n for n in names if fnmatch.fnmatch(n, pattern))
 
 
-def create_model(name: str, pretrained: bool | str = False, **overrides) -> nn.Module:
-    """Build a registered model.
+def create_model(name: str, pretrained: bool | str = False,
+                 checkpoint_path: str | Path | None = None, **overrides) -> nn.Module:
+    """Build a registered model, optionally with trained weights.
 
     Args:
-        name: e.g. ``dm_lrn_b4``; see :func:`list_models`.
-        pretrained: ``False``, ``True`` (ImageNet encoder weights via timm) or the path of a local
-            timm state dict for the encoder.
-        **overrides: constructor arguments of the model (e.g. ``decoder_width``, ``depth_mean``).
+        name: e.g. ``dm_lrn_b4`` (see :func:`list_models`), or a pretrained tag such as
+            ``dm_lrn_b4.mp3d`` (see ``list_models(pretrained=True)``).
+        pretrained: for a tag, ``True`` downloads and loads the authors' trained weights. For a
+            plain name, ``True`` loads ImageNet encoder weights through timm, and a path loads a
+            local timm state dict into the encoder.
+        checkpoint_path: weights for the whole model: the authors' release file, a dmzoo
+            Lightning checkpoint or a plain state dict (read weights-only; see
+            :func:`dmzoo.models.weights.load_weights`).
+        **overrides: constructor arguments of the model (e.g. ``decoder_width``, ``build``).
     """
-    if name not in _MODELS:
-        raise ValueError(f"unknown model {name!r}; registered models: {', '.join(list_models())}")
-    return _MODELS[name](pretrained=pretrained, **overrides)
+    base, _, tag = name.partition(".")
+    if base not in _MODELS:
+        raise ValueError(f"unknown model {base!r}; registered models: {', '.join(list_models())}")
+    if tag and name not in PRETRAINED:
+        tags = ", ".join(list_models(f"{base}.*", pretrained=True)) or "none"
+        raise ValueError(f"unknown pretrained tag {name!r}; tags of {base}: {tags}")
+    if tag and pretrained is True and checkpoint_path is None:
+        checkpoint_path, pretrained = download_pretrained(PRETRAINED[name]), False
+    if checkpoint_path is None:
+        return _MODELS[base](pretrained=pretrained, **overrides)
+    weights = read_model_weights(checkpoint_path, base)
+    model = _MODELS[base](pretrained=False, **dict(weights.model_kwargs, **overrides))
+    load_weights(model, weights)
+    return model
