@@ -42,29 +42,63 @@ def test_every_model_runs_forward_and_backward(name):
     out = model(rgb, depth)
     assert out.shape == (2, 1, 48, 64)
     out.mean().backward()
-    stem = model.encoder.body.conv_stem.weight
-    assert stem.shape[1] == (5 if name.startswith("lrn_mask") else 4)
+    stem = model.encoder.stem.conv.weight  # the authors' 7x7 stem in front of the RGB stem
+    assert stem.shape[:2] == (3, 5 if name.startswith("lrn_mask") else 4)
     assert stem.grad is not None and stem.grad.abs().sum() > 0
     head_grad = [p.grad for p in model.head.parameters()]
     assert all(g is not None and torch.isfinite(g).all() for g in head_grad)
 
 
+# The authors' taps: 1-based block counts over the flat block list.
+AUTHORS_TAPS = {0: (3, 4, 9, 16), 1: (5, 8, 16, 23), 2: (5, 8, 16, 23), 3: (5, 8, 18, 26),
+                4: (6, 10, 22, 32)}
+
+
+@pytest.mark.parametrize("build", ["authors", "timm"])
 @pytest.mark.parametrize("backbone", range(5))
-def test_encoder_taps_match_design(backbone):
-    model = dmzoo.create_model(f"lrn_b{backbone}")
+def test_encoder_taps_match_design(backbone, build):
+    model = dmzoo.create_model(f"lrn_b{backbone}", build=build)
     assert model.encoder.channels == TAPS[backbone]
     assert model.encoder.strides == (4, 8, 16, 32)
+    if build == "authors":
+        assert model.encoder.taps == AUTHORS_TAPS[backbone]
     feats = model.encoder(torch.zeros(1, 4, 64, 96))
     assert [tuple(f.shape[1:]) for f in feats] == [
         (c, 64 // s, 96 // s) for c, s in zip(TAPS[backbone], (4, 8, 16, 32))]
 
 
+def test_b0_taps_differ_between_the_builds():
+    # B0's stride-8 and 16 features come after the first block of their stage in the authors'
+    # code, at the stage ends in timm's features_only.
+    assert dmzoo.create_model("lrn_b0").encoder.taps == (3, 4, 9, 16)
+    assert dmzoo.create_model("lrn_b0", build="timm").encoder.taps == (3, 5, 11, 16)
+
+
+def test_authors_build_options():
+    model = dmzoo.create_model("dm_lrn_b0")
+    bns = [m for m in model.encoder.blocks.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert {(bn.eps, bn.momentum) for bn in bns} == {(1e-3, 0.01)}
+    drops = [b.drop_path.drop_prob for s in model.encoder.blocks for b in s
+             if hasattr(b.drop_path, "drop_prob")]
+    assert drops[-1] == pytest.approx(0.2 * 15 / 16) and drops == sorted(drops)
+    assert all(isinstance(f.act, torch.nn.ReLU) and f.align_corners for f in model.decoder.fuse)
+    assert [p.conv.padding for p in model.modulation.projections] == [(0, 0)] * 6
+    timm_build = dmzoo.create_model("dm_lrn_b0", build="timm", fuse_activation="relu")
+    assert all(isinstance(f.act, torch.nn.ReLU) for f in timm_build.decoder.fuse)  # override wins
+    assert [p.conv.padding for p in timm_build.modulation.projections] == [(1, 1)] * 6
+    assert isinstance(timm_build.encoder.stem, torch.nn.Identity)
+
+
+@pytest.mark.parametrize("build", ["authors", "timm"])
 @pytest.mark.parametrize("variant", ["dm_lrn", "lrn"])
 @pytest.mark.parametrize("backbone", range(5))
-def test_parameter_counts_match_the_authors_implementation(variant, backbone):
-    model = dmzoo.create_model(f"{variant}_b{backbone}")
+def test_parameter_counts_match_the_authors_implementation(variant, backbone, build):
+    model = dmzoo.create_model(f"{variant}_b{backbone}", build=build)
     count = sum(p.numel() for p in model.parameters()) / 1e6
-    assert count == pytest.approx(AUTHORS_PARAMS[variant][backbone], rel=1e-3)
+    if build == "authors":  # exactly the authors' count, to the thousand
+        assert round(count, 3) == AUTHORS_PARAMS[variant][backbone]
+    else:
+        assert count == pytest.approx(AUTHORS_PARAMS[variant][backbone], rel=1e-3)
 
 
 def test_decoder_structure_follows_the_paper():
@@ -183,14 +217,27 @@ def test_pretrained_file_is_loaded_and_stem_adapted(tmp_path):
     path = tmp_path / "efficientnet_b0.pth"
     torch.save(reference.state_dict(), path)
     for name, chans in (("dm_lrn_b0", 4), ("lrn_mask_b0", 5)):
-        model = dmzoo.create_model(name, pretrained=str(path))
-        stem = model.encoder.body.conv_stem.weight
+        model = dmzoo.create_model(name, pretrained=str(path), build="timm")
+        stem = model.encoder.conv_stem.weight
         w = reference.conv_stem.weight
         # timm adapts a 3-channel stem by repeating the RGB filters and rescaling by 3 / in_chans.
         expected = w.repeat(1, 2, 1, 1)[:, :chans] * (3 / chans)
         torch.testing.assert_close(stem, expected)
-        torch.testing.assert_close(model.encoder.body.blocks[3][0].conv_pw.weight,
+        torch.testing.assert_close(model.encoder.blocks[3][0].conv_pw.weight,
                                    reference.blocks[3][0].conv_pw.weight)
+
+
+def test_authors_build_takes_the_tf_ported_imagenet_weights_unchanged(tmp_path):
+    torch.manual_seed(2)
+    reference = timm.create_model("tf_efficientnet_b0")
+    path = tmp_path / "tf_efficientnet_b0.pth"
+    torch.save(reference.state_dict(), path)
+    model = dmzoo.create_model("dm_lrn_b0", pretrained=str(path))
+    torch.testing.assert_close(model.encoder.conv_stem.weight, reference.conv_stem.weight)
+    torch.testing.assert_close(model.encoder.blocks[6][0].conv_pwl.weight,
+                               reference.blocks[6][0].conv_pwl.weight)
+    with pytest.raises(ValueError, match="is not a timm state dict of 'tf_efficientnet_b4'"):
+        dmzoo.create_model("dm_lrn_b4", pretrained=str(path))
 
 
 def test_missing_pretrained_file_says_what_to_pass(tmp_path):

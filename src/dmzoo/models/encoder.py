@@ -141,14 +141,19 @@ class EfficientNetEncoder(nn.Module):
             if in_chans != 3 and "conv_stem.weight" in state:
                 state = dict(state, **{"conv_stem.weight": adapt_input_conv(
                     in_chans, state["conv_stem.weight"])})
-            result = model.load_state_dict(state, strict=False)
-            body_missing = [k for k in result.missing_keys if not k.startswith(
-                ("classifier", "conv_head", "bn2"))]
-            if body_missing or len(result.unexpected_keys) > 0:
+            # Only the body is used: the classifier head may be absent or of another size.
+            expected = {k: v for k, v in model.state_dict().items()
+                        if not k.startswith(("classifier", "conv_head", "bn2"))}
+            body = {k: v for k, v in state.items() if k in expected}
+            missing = [k for k in expected if k not in body]
+            unexpected = [k for k in state if k not in model.state_dict()]
+            wrong = [k for k, v in body.items() if v.shape != expected[k].shape]
+            if missing or unexpected or wrong:
                 raise ValueError(
-                    f"{str(path)!r} is not a timm state dict of {name!r}: "
-                    f"{len(body_missing)} missing keys (e.g. {body_missing[:3]}), "
-                    f"{len(result.unexpected_keys)} unexpected (e.g. {result.unexpected_keys[:3]})")
+                    f"{str(path)!r} is not a timm state dict of {name!r}: {len(missing)} keys "
+                    f"missing (e.g. {missing[:2]}), {len(unexpected)} unexpected (e.g. "
+                    f"{unexpected[:2]}), {len(wrong)} of another shape (e.g. {wrong[:2]})")
+            model.load_state_dict(body, strict=False)
         return model
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
