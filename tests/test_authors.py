@@ -1,0 +1,208 @@
+"""The authors' function and checkpoints: dmzoo against outputs of the authors' own code.
+
+``data/authors_reference`` holds, for five models, the key list of the authors' state dict,
+fixed inputs at three sizes and what the authors' model computed on them with weights given by
+a rule of each key (below). A checkpoint in the authors' format is built from the key list and
+the rule, loaded through ``create_model(checkpoint_path=...)``, and must reproduce their output
+to ``1e-4`` of its largest value at every size.
+"""
+import os
+import re
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import pytest
+import torch
+
+import dmzoo
+from dmzoo.checkpoint_io import CheckpointError
+from dmzoo.models import PRETRAINED
+from dmzoo.models.authors import authors_key, convert_authors_state_dict
+
+REFERENCE = Path(__file__).parent / "data" / "authors_reference"
+MODELS = ["lrn_b0", "lrn_b4", "lrn_mask_b4", "dm_lrn_b0", "dm_lrn_b4"]
+
+
+def rule_value(key: str, shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+    """The reference's weight rule: values from a generator seeded with ``crc32(key)``.
+
+    Running statistics get a variance in [0.75, 1.25) and a mean of 0.1 N(0, 1); vectors get
+    ``base + 0.1 N(0, 1)`` (base 1 for a weight, 0 otherwise); kernels ``N(0, 1) / sqrt(fan_in)``;
+    integer tensors 0.
+    """
+    if not dtype.is_floating_point:
+        return torch.zeros(shape, dtype=dtype)
+    g = torch.Generator().manual_seed(zlib.crc32(key.encode()))
+    leaf = key.rsplit(".", 1)[-1]
+    if leaf == "running_var":
+        return 0.75 + 0.5 * torch.rand(shape, generator=g)
+    if leaf == "running_mean":
+        return 0.1 * torch.randn(shape, generator=g)
+    if len(shape) <= 1:
+        return (1.0 if leaf == "weight" else 0.0) + 0.1 * torch.randn(shape, generator=g)
+    fan_in = 1
+    for s in shape[1:]:
+        fan_in *= s
+    return torch.randn(shape, generator=g) / fan_in ** 0.5
+
+
+def authors_state_dict(name: str) -> dict[str, torch.Tensor]:
+    state = {}
+    for line in (REFERENCE / f"keys_{name}.txt").read_text().splitlines():
+        key, shape, dtype = line.split("\t")
+        dims = () if shape == "-" else tuple(int(s) for s in shape.split("x"))
+        state[key] = rule_value(key, dims, getattr(torch, dtype))
+    return state
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    return torch.load(REFERENCE / "inputs.pt")
+
+
+@pytest.fixture(scope="module")
+def authors_files(tmp_path_factory):
+    """One authors'-format release file per model, as their ``Snapshoter`` writes it."""
+    folder = tmp_path_factory.mktemp("authors")
+    for name in MODELS:
+        torch.save({"model": authors_state_dict(name), "optimizer": {}, "scheduler": {}},
+                   folder / f"{name}.pth")
+    return folder
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_dmzoo_computes_the_authors_function(name, inputs, authors_files):
+    model = dmzoo.create_model(name, checkpoint_path=authors_files / f"{name}.pth").eval()
+    expected = torch.load(REFERENCE / f"outputs_{name}.pt")
+    for size, x in inputs.items():
+        with torch.no_grad():
+            out = model(x["rgb"], x["depth"])
+        reference = expected[size]
+        assert out.shape == reference.shape, size
+        error = float((out - reference).abs().max() / reference.abs().max())
+        assert error <= 1e-4, f"{name} at {size}: relative error {error:.2e}"
+
+
+def test_the_timm_build_is_another_function(inputs, authors_files):
+    # Same parameter count, other function: why the reference outputs are the judge.
+    model = dmzoo.create_model("lrn_b0", build="timm").eval()
+    x, reference = inputs["96x128"], torch.load(REFERENCE / "outputs_lrn_b0.pt")["96x128"]
+    state = convert_authors_state_dict(authors_state_dict("lrn_b0"),
+                                       dmzoo.create_model("lrn_b0"))
+    with pytest.raises(RuntimeError):  # the timm build has no 7x7 stem
+        model.load_state_dict(state)
+    with torch.no_grad():
+        assert float((model(x["rgb"], x["depth"]) - reference).abs().max()) > 1e-2
+
+
+def _dmzoo_to_authors(key: str, stages: list[int]) -> str:
+    """dmzoo's encoder block keys in efficientnet_pytorch's naming (the inverse rename)."""
+    match = re.match(r"^encoder\.blocks\.(\d+)\.(\d+)\.(.*)$", key)
+    stage, index, rest = int(match[1]), int(match[2]), match[3]
+    parts = ({"conv_dw": "_depthwise_conv", "bn1": "_bn1", "conv_pw": "_project_conv",
+              "bn2": "_bn2"} if stage == 0 else
+             {"conv_pw": "_expand_conv", "bn1": "_bn0", "conv_dw": "_depthwise_conv",
+              "bn2": "_bn1", "conv_pwl": "_project_conv", "bn3": "_bn2"})
+    part, leaf = rest.rsplit(".", 1)
+    part = {"se.conv_reduce": "_se_reduce", "se.conv_expand": "_se_expand"}.get(part) or parts[part]
+    return f"backbone._blocks.{sum(stages[:stage]) + index}.{part}.{leaf}"
+
+
+@pytest.mark.parametrize("backbone", [1, 2, 3])
+def test_every_encoder_key_of_b1_to_b3_has_its_authors_name(backbone):
+    model = dmzoo.create_model(f"dm_lrn_b{backbone}")
+    stages = [len(s) for s in model.encoder.blocks]
+    blocks = [k for k in model.state_dict() if k.startswith("encoder.blocks.")]
+    for key in blocks:
+        assert authors_key(_dmzoo_to_authors(key, stages), stages) == key
+    # The flat block list has the length that the authors' last tap counts.
+    assert sum(stages) == model.encoder.taps[-1]
+
+
+def test_the_three_checkpoint_formats_load(tmp_path, inputs, authors_files):
+    reference = torch.load(REFERENCE / "outputs_dm_lrn_b0.pt")["96x128"]
+    x = inputs["96x128"]
+    ckpt = tmp_path / "converted.ckpt"
+    result = subprocess.run([sys.executable, "-m", "dmzoo.cli", "convert",
+                             str(authors_files / "dm_lrn_b0.pth"), str(ckpt)],
+                            capture_output=True, text=True, check=False)
+    assert result.returncode == 0 and f"wrote {ckpt}" in result.stdout, result.stderr
+    plain = tmp_path / "plain.pth"
+    torch.save(dmzoo.create_model("dm_lrn_b0", checkpoint_path=ckpt).state_dict(), plain)
+    models = [dmzoo.create_model("dm_lrn_b0", checkpoint_path=p) for p in (ckpt, plain)]
+    models.append(dmzoo.DepthCompletionModule.load_from_checkpoint(ckpt).model)
+    models.append(dmzoo.DepthCompletionModule(model="dm_lrn_b0",
+                                              init_weights=str(authors_files / "dm_lrn_b0.pth")).model)
+    for model in models:
+        with torch.no_grad():
+            out = model.eval()(x["rgb"], x["depth"])
+        assert float((out - reference).abs().max() / reference.abs().max()) <= 1e-4
+
+
+def test_a_file_of_another_model_names_both(authors_files, tmp_path):
+    with pytest.raises(CheckpointError, match="holds dm_lrn_b4 weights, not dm_lrn_b0"):
+        dmzoo.create_model("dm_lrn_b0", checkpoint_path=authors_files / "dm_lrn_b4.pth")
+    with pytest.raises(CheckpointError, match="holds lrn_mask_b4 weights, not lrn_b4"):
+        dmzoo.create_model("lrn_b4", checkpoint_path=authors_files / "lrn_mask_b4.pth")
+    plain = tmp_path / "lrn_b0_state.pth"
+    torch.save(dmzoo.create_model("lrn_b0").state_dict(), plain)
+    with pytest.raises(CheckpointError, match="does not fit this DMLRN: .* keys missing"):
+        dmzoo.create_model("dm_lrn_b0", checkpoint_path=plain)
+
+
+def test_a_crafted_checkpoint_never_runs_code(tmp_path):
+    marker = tmp_path / "payload-ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {marker}",))
+
+    path = tmp_path / "crafted.pth"
+    torch.save({"model": {"model.stem.0.weight": torch.zeros(1)}, "extra": Payload()}, path)
+    with pytest.raises(CheckpointError, match="posix.system.*weights-only"):
+        dmzoo.create_model("dm_lrn_b0", checkpoint_path=path)
+    with pytest.raises(CheckpointError, match="posix.system"):
+        dmzoo.create_model("dm_lrn_b0", pretrained=str(path))
+    assert not marker.exists()
+
+
+def test_thirteen_pretrained_tags():
+    tags = dmzoo.list_models(pretrained=True)
+    assert len(tags) == 13 and len(PRETRAINED) == 13
+    assert "dm_lrn_b4.mp3d" in tags and "dm_lrn_b4.mp3d_berhu" in tags
+    assert "lrn_b4.mp3d_berhu" in tags and "lrn_mask_b4.mp3d" in tags
+    assert dmzoo.list_models("dm_lrn_*", pretrained=True) == [
+        *(f"dm_lrn_b{b}.mp3d" for b in range(5)), "dm_lrn_b4.mp3d_berhu"]
+    assert PRETRAINED["lrn_mask_b4.mp3d"].url.endswith("/v1.0/lrn_b4_mask.pth")
+    assert PRETRAINED["dm_lrn_b4.mp3d_berhu"].url.endswith("/v1.0/dm-lrn_b4_berhu.pth")
+    # A tag without pretrained=True is the architecture alone, as in timm.
+    assert isinstance(dmzoo.create_model("dm_lrn_b0.mp3d"), dmzoo.models.DMLRN)
+    with pytest.raises(ValueError, match="unknown pretrained tag 'dm_lrn_b0.kitti'.*dm_lrn_b0.mp3d"):
+        dmzoo.create_model("dm_lrn_b0.kitti")
+
+
+def test_offline_pretrained_tag_names_the_url_and_the_file_option(monkeypatch, tmp_path):
+    def offline(url, dst, **kwargs):
+        raise OSError("Name or service not known")
+
+    monkeypatch.setattr(torch.hub, "download_url_to_file", offline)
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path))
+    with pytest.raises(RuntimeError, match=r"releases/download/v1.0/dm-lrn_b4.pth.*"
+                                           r"checkpoint_path='dm-lrn_b4.pth'"):
+        dmzoo.create_model("dm_lrn_b4.mp3d", pretrained=True)
+
+
+def test_pretrained_tag_loads_the_cached_release_file(monkeypatch, tmp_path, authors_files,
+                                                      inputs):
+    cache = tmp_path / "checkpoints"
+    cache.mkdir()
+    (cache / "dmzoo_dm-lrn_b0.pth").write_bytes((authors_files / "dm_lrn_b0.pth").read_bytes())
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path))
+    model = dmzoo.create_model("dm_lrn_b0.mp3d", pretrained=True).eval()
+    x = inputs["96x128"]
+    reference = torch.load(REFERENCE / "outputs_dm_lrn_b0.pt")["96x128"]
+    with torch.no_grad():
+        assert float((model(x["rgb"], x["depth"]) - reference).abs().max()) <= 1e-4 * float(
+            reference.abs().max())
