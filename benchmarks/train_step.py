@@ -1,12 +1,16 @@
 """Training-step throughput, peak memory and inference latency of DM-LRN, side by side.
 
-For each model it times, in one run: forward alone and forward + backward + Adam step in
-fp32 NCHW, channels-last, bf16 autocast, both, and (``--compile``) torch.compile. It runs
+For each model and build (``authors``, the default, and ``timm``, see ``docs/models.md``) it
+times, in one run: forward alone and forward + backward + Adam step in fp32 NCHW,
+channels-last, bf16 autocast, both, and (``--compile``) torch.compile. The ``vs authors``
+column compares each row with the authors' build in the same mode: the cost of TF "same"
+padding, the 7x7 stem and the other choices that the authors' function needs. It runs
 unchanged on a GPU when one is present (times are synchronised). Every row runs in a fresh
 process, so its peak memory is its own: the CUDA allocator's peak on a GPU, and on the CPU the
 growth of the process's peak RSS over the model's construction (a coarse upper bound).
 
     python benchmarks/train_step.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
+    python benchmarks/train_step.py --builds authors timm --modes fp32 channels-last+bf16
 """
 from __future__ import annotations
 
@@ -46,11 +50,11 @@ def timed(fn, repeats: int, device: torch.device) -> float:
     return sorted(times)[len(times) // 2]
 
 
-def bench(name: str, mode: str, batch: int, size: tuple[int, int], repeats: int,
+def bench(name: str, build: str, mode: str, batch: int, size: tuple[int, int], repeats: int,
           device: torch.device) -> dict[str, float]:
     torch.manual_seed(0)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    model = dmzoo.create_model(name).to(device)
+    model = dmzoo.create_model(name, build=build).to(device)
     channels_last = "channels-last" in mode
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
@@ -97,6 +101,8 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--size", type=int, nargs=2, default=(256, 320), metavar=("H", "W"))
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--builds", nargs="+", default=["authors", "timm"],
+                        help="model builds to compare (see docs/models.md)")
     parser.add_argument("--modes", nargs="+",
                         default=["fp32", "channels-last", "bf16", "channels-last+bf16"])
     parser.add_argument("--compile", action="store_true", help="also time torch.compile(model)")
@@ -104,27 +110,34 @@ def main() -> None:
     args = parser.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if args.worker:
-        name, mode = json.loads(args.worker)
-        print(json.dumps(bench(name, mode, args.batch, tuple(args.size), args.repeats, device)))
+        name, build, mode = json.loads(args.worker)
+        print(json.dumps(bench(name, build, mode, args.batch, tuple(args.size), args.repeats,
+                               device)))
         return
     modes = list(args.modes) + (["channels-last+compiled"] if args.compile else [])
     where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
     print(f"device: {where}; batch {args.batch} at {args.size[0]}x{args.size[1]}; median of {args.repeats}")
-    header = f"{'model':<11}{'mode':<24}{'train step s':>13}{'img/s':>8}{'vs fp32':>9}{'forward s':>11}{'bs1 latency ms':>16}{'peak MB':>9}"
+    header = (f"{'model':<11}{'build':<9}{'mode':<24}{'train step s':>13}{'img/s':>8}"
+              f"{'vs fp32':>9}{'vs authors':>11}{'forward s':>11}{'bs1 latency ms':>16}"
+              f"{'peak MB':>9}")
     print(header)
     for name in args.models:
-        base = None
+        fp32, authors = {}, {}
         for mode in modes:
-            command = [sys.executable, __file__, "--worker", json.dumps([name, mode]),
-                       "--batch", str(args.batch), "--size", *map(str, args.size),
-                       "--repeats", str(args.repeats)]
-            result = subprocess.run(command, capture_output=True, text=True)
-            if result.returncode:
-                sys.exit(f"{name} {mode} failed:\n{result.stderr}")
-            r = json.loads(result.stdout.strip().splitlines()[-1])
-            base = base or r["step_s"]
-            print(f"{name:<11}{mode:<24}{r['step_s']:13.3f}{r['images_per_s']:8.2f}{base / r['step_s']:8.2f}x"
-                  f"{r['forward_s']:11.3f}{r['latency_ms']:16.1f}{r['peak_mb']:9.0f}", flush=True)
+            for build in args.builds:
+                command = [sys.executable, __file__, "--worker", json.dumps([name, build, mode]),
+                           "--batch", str(args.batch), "--size", *map(str, args.size),
+                           "--repeats", str(args.repeats)]
+                result = subprocess.run(command, capture_output=True, text=True)
+                if result.returncode:
+                    sys.exit(f"{name} {build} {mode} failed:\n{result.stderr}")
+                r = json.loads(result.stdout.strip().splitlines()[-1])
+                fp32.setdefault(build, r["step_s"])
+                authors.setdefault(mode, r["step_s"])
+                print(f"{name:<11}{build:<9}{mode:<24}{r['step_s']:13.3f}{r['images_per_s']:8.2f}"
+                      f"{fp32[build] / r['step_s']:8.2f}x{authors[mode] / r['step_s']:10.2f}x"
+                      f"{r['forward_s']:11.3f}{r['latency_ms']:16.1f}{r['peak_mb']:9.0f}",
+                      flush=True)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,8 @@ from pathlib import Path
 import dmzoo
 from dmzoo.models import VARIANTS
 
-#: The authors' parameter counts, millions (DESIGN.md section 1); "LRN + mask" was not counted.
+#: The authors' parameter counts, millions, counted from their released code; "LRN + mask" was
+#: not counted.
 AUTHORS = {"dm_lrn": (9.182, 11.688, 12.799, 15.711, 22.369),
            "lrn": (4.126, 6.632, 7.743, 10.654, 17.313)}
 DESCRIPTION = {"lrn": "RGB + depth in, plain LRN decoder",
@@ -22,16 +23,17 @@ START, END = "<!-- model-table -->", "<!-- /model-table -->"
 
 
 def table() -> str:
-    lines = ["| name | variant | encoder | parameters (M) | authors' code (M) |",
-             "|---|---|---|---:|---:|"]
+    lines = ["| name | variant | encoder | parameters (M) | authors' code (M) | trained weights |",
+             "|---|---|---|---:|---:|---|"]
     for variant in VARIANTS:
         for b in range(5):
             name = f"{variant}_b{b}"
             model = dmzoo.create_model(name)
             count = sum(p.numel() for p in model.parameters()) / 1e6
             ref = AUTHORS.get(variant)
+            tags = ", ".join(f"`{t}`" for t in dmzoo.list_models(f"{name}.*", pretrained=True))
             lines.append(f"| `{name}` | {DESCRIPTION[variant]} | EfficientNet-B{b} | {count:.3f} | "
-                         f"{f'{ref[b]:.3f}' if ref else '—'} |")
+                         f"{f'{ref[b]:.3f}' if ref else '—'} | {tags or '—'} |")
     return "\n".join(lines)
 
 

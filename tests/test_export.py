@@ -1,4 +1,4 @@
-"""ONNX (onnxruntime) and TorchScript exports match PyTorch at two input sizes (dynamic H, W)."""
+"""ONNX (onnxruntime) and TorchScript exports match PyTorch at several input sizes (dynamic H, W)."""
 import numpy as np
 import onnxruntime
 import pytest
@@ -10,7 +10,8 @@ from dmzoo.cli import main
 from dmzoo.export import ExportableDepthModel, export_onnx, export_torchscript
 from dmzoo.losses import align_median_log_depth
 
-SIZES = [(64, 80), (72, 104)]  # the second is not a multiple of 32
+# Not multiples of 32, and odd sizes, where a ceil exported as a floor would change the graph.
+SIZES = [(64, 80), (72, 104), (250, 333), (63, 81), (7, 9), (1, 1)]
 
 
 def inputs(height, width, batch=2, seed=1):
@@ -32,7 +33,7 @@ def reference(model, rgb, depth, align):
         return (align_median_log_depth(log_depth, depth) if align else log_depth).exp().numpy()
 
 
-def test_onnx_export_of_dm_lrn_matches_pytorch_in_onnxruntime_at_two_sizes(tmp_path, dm_lrn):
+def test_onnx_export_of_dm_lrn_matches_pytorch_in_onnxruntime_at_odd_sizes(tmp_path, dm_lrn):
     path = export_onnx(ExportableDepthModel(dm_lrn, align_median=True), tmp_path / "dm_lrn.onnx",
                        example_size=SIZES[0], optimize=False)
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
@@ -45,7 +46,7 @@ def test_onnx_export_of_dm_lrn_matches_pytorch_in_onnxruntime_at_two_sizes(tmp_p
         np.testing.assert_allclose(out, reference(dm_lrn, rgb, depth, True), rtol=1e-4, atol=1e-5)
 
 
-def test_torchscript_trace_matches_pytorch_at_two_sizes(tmp_path, dm_lrn):
+def test_torchscript_trace_matches_pytorch_at_odd_sizes(tmp_path, dm_lrn):
     path = export_torchscript(ExportableDepthModel(dm_lrn), tmp_path / "dm_lrn.pt", example_size=SIZES[0])
     loaded = torch.jit.load(str(path))
     for height, width in SIZES:
