@@ -6,6 +6,7 @@ RMSE falls as the backbone grows, and DM-LRN is below LRN everywhere but at B3.
 
     python recipes/backbone_ablation.py --data-root /data/matterport3d
     python recipes/backbone_ablation.py            # smoke run on the embedded sample
+    python recipes/backbone_ablation.py --data-root /data/matterport3d --checkpoint release_files/
 """
 import csv
 from functools import partial

@@ -2,6 +2,7 @@
 
     python recipes/mp3d_table.py --data-root /data/matterport3d --out runs/mp3d_table
     python recipes/mp3d_table.py            # smoke run on the embedded sample
+    python recipes/mp3d_table.py --data-root /data/matterport3d --checkpoint mp3d  # the authors' weights, no training
 """
 from functools import partial
 from pathlib import Path

@@ -5,6 +5,7 @@ frames the sharpest (variance of the Laplacian) and the largest file.
 
     python recipes/scannet_cross.py --data-root /data/matterport3d --scannet-root /data/scannet
     python recipes/scannet_cross.py            # smoke run on the embedded sample
+    python recipes/scannet_cross.py --data-root /data/matterport3d --scannet-root /data/scannet --checkpoint mp3d
 """
 from functools import partial
 from pathlib import Path

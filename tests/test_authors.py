@@ -10,7 +10,6 @@ import os
 import re
 import subprocess
 import sys
-import zlib
 from pathlib import Path
 
 import pytest
@@ -25,58 +24,11 @@ REFERENCE = Path(__file__).parent / "data" / "authors_reference"
 MODELS = ["lrn_b0", "lrn_b4", "lrn_mask_b4", "dm_lrn_b0", "dm_lrn_b4"]
 
 
-def rule_value(key: str, shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
-    """The reference's weight rule: values from a generator seeded with ``crc32(key)``.
-
-    Running statistics get a variance in [0.75, 1.25) and a mean of 0.1 N(0, 1); vectors get
-    ``base + 0.1 N(0, 1)`` (base 1 for a weight, 0 otherwise); kernels ``N(0, 1) / sqrt(fan_in)``;
-    integer tensors 0.
-    """
-    if not dtype.is_floating_point:
-        return torch.zeros(shape, dtype=dtype)
-    g = torch.Generator().manual_seed(zlib.crc32(key.encode()))
-    leaf = key.rsplit(".", 1)[-1]
-    if leaf == "running_var":
-        return 0.75 + 0.5 * torch.rand(shape, generator=g)
-    if leaf == "running_mean":
-        return 0.1 * torch.randn(shape, generator=g)
-    if len(shape) <= 1:
-        return (1.0 if leaf == "weight" else 0.0) + 0.1 * torch.randn(shape, generator=g)
-    fan_in = 1
-    for s in shape[1:]:
-        fan_in *= s
-    return torch.randn(shape, generator=g) / fan_in ** 0.5
-
-
-def authors_state_dict(name: str) -> dict[str, torch.Tensor]:
-    state = {}
-    for line in (REFERENCE / f"keys_{name}.txt").read_text().splitlines():
-        key, shape, dtype = line.split("\t")
-        dims = () if shape == "-" else tuple(int(s) for s in shape.split("x"))
-        state[key] = rule_value(key, dims, getattr(torch, dtype))
-    return state
-
-
-@pytest.fixture(scope="module")
-def inputs():
-    return torch.load(REFERENCE / "inputs.pt")
-
-
-@pytest.fixture(scope="module")
-def authors_files(tmp_path_factory):
-    """One authors'-format release file per model, as their ``Snapshoter`` writes it."""
-    folder = tmp_path_factory.mktemp("authors")
-    for name in MODELS:
-        torch.save({"model": authors_state_dict(name), "optimizer": {}, "scheduler": {}},
-                   folder / f"{name}.pth")
-    return folder
-
-
 @pytest.mark.parametrize("name", MODELS)
-def test_dmzoo_computes_the_authors_function(name, inputs, authors_files):
+def test_dmzoo_computes_the_authors_function(name, authors_inputs, authors_files):
     model = dmzoo.create_model(name, checkpoint_path=authors_files / f"{name}.pth").eval()
     expected = torch.load(REFERENCE / f"outputs_{name}.pt")
-    for size, x in inputs.items():
+    for size, x in authors_inputs.items():
         with torch.no_grad():
             out = model(x["rgb"], x["depth"])
         reference = expected[size]
@@ -85,10 +37,10 @@ def test_dmzoo_computes_the_authors_function(name, inputs, authors_files):
         assert error <= 1e-4, f"{name} at {size}: relative error {error:.2e}"
 
 
-def test_the_timm_build_is_another_function(inputs, authors_files):
+def test_the_timm_build_is_another_function(authors_inputs, authors_state_dict):
     # Same parameter count, other function: why the reference outputs are the judge.
     model = dmzoo.create_model("lrn_b0", build="timm").eval()
-    x, reference = inputs["96x128"], torch.load(REFERENCE / "outputs_lrn_b0.pt")["96x128"]
+    x, reference = authors_inputs["96x128"], torch.load(REFERENCE / "outputs_lrn_b0.pt")["96x128"]
     state = convert_authors_state_dict(authors_state_dict("lrn_b0"),
                                        dmzoo.create_model("lrn_b0"))
     with pytest.raises(RuntimeError):  # the timm build has no 7x7 stem
@@ -121,9 +73,9 @@ def test_every_encoder_key_of_b1_to_b3_has_its_authors_name(backbone):
     assert sum(stages) == model.encoder.taps[-1]
 
 
-def test_the_three_checkpoint_formats_load(tmp_path, inputs, authors_files):
+def test_the_three_checkpoint_formats_load(tmp_path, authors_inputs, authors_files):
     reference = torch.load(REFERENCE / "outputs_dm_lrn_b0.pt")["96x128"]
-    x = inputs["96x128"]
+    x = authors_inputs["96x128"]
     ckpt = tmp_path / "converted.ckpt"
     result = subprocess.run([sys.executable, "-m", "dmzoo.cli", "convert",
                              str(authors_files / "dm_lrn_b0.pth"), str(ckpt)],
@@ -195,13 +147,13 @@ def test_offline_pretrained_tag_names_the_url_and_the_file_option(monkeypatch, t
 
 
 def test_pretrained_tag_loads_the_cached_release_file(monkeypatch, tmp_path, authors_files,
-                                                      inputs):
+                                                      authors_inputs):
     cache = tmp_path / "checkpoints"
     cache.mkdir()
     (cache / "dmzoo_dm-lrn_b0.pth").write_bytes((authors_files / "dm_lrn_b0.pth").read_bytes())
     monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path))
     model = dmzoo.create_model("dm_lrn_b0.mp3d", pretrained=True).eval()
-    x = inputs["96x128"]
+    x = authors_inputs["96x128"]
     reference = torch.load(REFERENCE / "outputs_dm_lrn_b0.pt")["96x128"]
     with torch.no_grad():
         assert float((model(x["rgb"], x["depth"]) - reference).abs().max()) <= 1e-4 * float(

@@ -10,6 +10,7 @@ import pytest
 import torch
 import yaml
 
+import dmzoo
 from dmzoo.reproduce import SMOKE_HEADER, Experiment, recipe_parser, resolve_budget, run_experiment, smoke_datamodule
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
@@ -145,3 +146,23 @@ def test_sampling_strategies_figure(tmp_path, capsys, source):
     # The uniform panel keeps 500 points of 64 x 80 = 5120 pixels at most (printed to 0.1 %).
     uniform = next(line for line in printed.splitlines() if line.startswith("uniform"))
     assert float(uniform.split()[1].rstrip("%")) <= 100 * 500 / 5120 + 0.05
+
+
+def test_recipe_evaluates_trained_weights_without_training(tmp_path, release_folder):
+    out = tmp_path / "scannet"
+    load("scannet_cross").main(["--out", str(out), "--checkpoint", str(release_folder)])
+    run = out / "DM-LRN"
+    assert not (run / "last.ckpt").exists()  # tested, never trained
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    assert config["module"]["init_weights"] == str(release_folder / "dm-lrn_b4.pth")
+    assert config["module"]["align_median"] is False
+    # The recipe's figures are those of the public API on the same weights and data.
+    module = dmzoo.DepthCompletionModule(model="dm_lrn_b4",
+                                         init_weights=str(release_folder / "dm-lrn_b4.pth"))
+    trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
+    expected = trainer.test(module, smoke_datamodule(2), verbose=False)[0]
+    recorded = json.loads((run / "metrics.json").read_text())
+    assert recorded["rmse"] == pytest.approx(float(expected["test/rmse"]), rel=1e-6)
+    with pytest.raises(ValueError, match="neither a file, a folder nor a pretrained tag of "
+                                         "dm_lrn_b4 \\(its tags: mp3d, mp3d_berhu\\)"):
+        load("scannet_cross").main(["--out", str(tmp_path / "x"), "--checkpoint", "kitti"])

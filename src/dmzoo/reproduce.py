@@ -101,6 +101,11 @@ def recipe_parser(description: str, *, epochs: int, batch_size: int,
     parser.add_argument("--pretrained", default="true",
                         help="encoder weights: 'true' (ImageNet via timm), 'false', or a local timm "
                              "state dict (smoke runs always start from random weights)")
+    parser.add_argument("--checkpoint", default=None,
+                        help="evaluate trained weights instead of training: a pretrained tag "
+                             "('mp3d': the authors' release files, downloaded), a folder holding "
+                             "the authors' release files (dm-lrn_b4.pth, ...) or one checkpoint "
+                             "file (for a recipe of one model)")
     parser.set_defaults(paper_epochs=epochs, paper_batch_size=batch_size)
     return parser
 
@@ -119,8 +124,35 @@ def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
     choice = str(args.pretrained)
     args.pretrained = False if args.smoke else {"true": True, "false": False}.get(choice.lower(), choice)
     if args.out is None:
-        args.out = Path("runs") / (f"{name}_smoke" if args.smoke else name)
+        suffix = ("_smoke" if args.smoke else "") + ("_checkpoint" if args.checkpoint else "")
+        args.out = Path("runs") / f"{name}{suffix}"
     return args
+
+
+def trained_weights(model: str, checkpoint: str) -> dict[str, Any]:
+    """``DepthCompletionModule`` arguments that start ``model`` from ``checkpoint``'s weights.
+
+    ``checkpoint`` is a pretrained tag (``mp3d``), a folder with the authors' release files, or
+    one checkpoint file. Predictions are not median-aligned: the authors' models were trained
+    with a loss that fixes the scale, and their evaluation does not align.
+    """
+    from dmzoo.models import PRETRAINED
+
+    path = Path(checkpoint)
+    if path.is_dir():
+        tag = next((t for t in PRETRAINED.values() if t.model == model and t.tag == "mp3d"), None)
+        if tag is None or not (path / tag.file).is_file():
+            expected = tag.file if tag else f"a release file of {model}"
+            raise FileNotFoundError(f"{path} has no {expected}: put the authors' release files "
+                                    f"there (their names as released), or pass one file")
+        return dict(model=model, init_weights=str(path / tag.file), align_median=False)
+    if path.is_file():
+        return dict(model=model, init_weights=str(path), align_median=False)
+    if f"{model}.{checkpoint}" not in PRETRAINED:
+        tags = [t.tag for t in PRETRAINED.values() if t.model == model]
+        raise ValueError(f"--checkpoint {checkpoint!r} is neither a file, a folder nor a "
+                         f"pretrained tag of {model} (its tags: {', '.join(tags) or 'none'})")
+    return dict(model=f"{model}.{checkpoint}", pretrained=True, align_median=False)
 
 
 def smoke_datamodule(batch_size: int, **overrides: Any) -> L.LightningDataModule:
@@ -142,7 +174,11 @@ def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace) 
         return json.loads(done.read_text())
     run_dir.mkdir(parents=True, exist_ok=True)
     last = run_dir / "last.ckpt"
-    module = DepthCompletionModule(**experiment.module)
+    settings = dict(experiment.module)
+    if getattr(args, "checkpoint", None):
+        settings.pop("pretrained", None)
+        settings.update(trained_weights(settings["model"], args.checkpoint))
+    module = DepthCompletionModule(**settings)
     datamodule = experiment.datamodule()
     checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=run_dir, save_last=True,
                                                      save_top_k=0, every_n_epochs=1,
@@ -162,12 +198,16 @@ def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace) 
               "datamodule": _plain(dict(getattr(datamodule, "hparams", {}))),
               "trainer": _plain({k: v for k, v in settings.items() if k not in ("callbacks", "logger")})}
     (run_dir / "config.yaml").write_text(yaml.safe_dump(_plain(config), sort_keys=False))
-    resume = last if last.exists() else None
-    if resume:
-        print(f"[{experiment.name}] resuming from {resume}")
-    trainer.fit(module, datamodule, ckpt_path=resume)
-    if trainer.interrupted:
-        raise KeyboardInterrupt(f"[{experiment.name}] interrupted; rerun the recipe to resume from {last}")
+    if getattr(args, "checkpoint", None):
+        print(f"[{experiment.name}] testing trained weights ({args.checkpoint}), no training")
+    else:
+        resume = last if last.exists() else None
+        if resume:
+            print(f"[{experiment.name}] resuming from {resume}")
+        trainer.fit(module, datamodule, ckpt_path=resume)
+        if trainer.interrupted:
+            raise KeyboardInterrupt(f"[{experiment.name}] interrupted; rerun the recipe to resume "
+                                    f"from {last}")
     test_data = experiment.test_datamodule() if experiment.test_datamodule else datamodule
     tested = trainer.test(module, test_data, verbose=False)[0]
     metrics = {k.removeprefix("test/"): float(v) for k, v in tested.items() if k.startswith("test/")}

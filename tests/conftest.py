@@ -1,0 +1,82 @@
+"""Shared fixtures: the authors' reference data and checkpoints built from it."""
+import zlib
+from pathlib import Path
+
+import pytest
+import torch
+
+#: Key lists, inputs and outputs of the authors' code for five models (see test_authors.py).
+AUTHORS_REFERENCE = Path(__file__).parent / "data" / "authors_reference"
+AUTHORS_MODELS = ("lrn_b0", "lrn_b4", "lrn_mask_b4", "dm_lrn_b0", "dm_lrn_b4")
+
+
+def rule_value(key: str, shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+    """The reference's weight rule: values from a generator seeded with ``crc32(key)``.
+
+    Running statistics get a variance in [0.75, 1.25) and a mean of 0.1 N(0, 1); vectors get
+    ``base + 0.1 N(0, 1)`` (base 1 for a weight, 0 otherwise); kernels ``N(0, 1) / sqrt(fan_in)``;
+    integer tensors 0.
+    """
+    if not dtype.is_floating_point:
+        return torch.zeros(shape, dtype=dtype)
+    g = torch.Generator().manual_seed(zlib.crc32(key.encode()))
+    leaf = key.rsplit(".", 1)[-1]
+    if leaf == "running_var":
+        return 0.75 + 0.5 * torch.rand(shape, generator=g)
+    if leaf == "running_mean":
+        return 0.1 * torch.randn(shape, generator=g)
+    if len(shape) <= 1:
+        return (1.0 if leaf == "weight" else 0.0) + 0.1 * torch.randn(shape, generator=g)
+    fan_in = 1
+    for s in shape[1:]:
+        fan_in *= s
+    return torch.randn(shape, generator=g) / fan_in ** 0.5
+
+
+def build_authors_state_dict(name: str) -> dict[str, torch.Tensor]:
+    state = {}
+    for line in (AUTHORS_REFERENCE / f"keys_{name}.txt").read_text().splitlines():
+        key, shape, dtype = line.split("\t")
+        dims = () if shape == "-" else tuple(int(s) for s in shape.split("x"))
+        state[key] = rule_value(key, dims, getattr(torch, dtype))
+    return state
+
+
+@pytest.fixture(scope="session")
+def authors_reference():
+    """The folder of the authors' reference data."""
+    return AUTHORS_REFERENCE
+
+
+@pytest.fixture(scope="session")
+def authors_state_dict():
+    """``fn(name) -> state dict`` in the authors' naming, with the reference's weights."""
+    return build_authors_state_dict
+
+
+@pytest.fixture(scope="session")
+def authors_inputs():
+    """``{size: {"rgb", "depth"}}`` at 96x128 (two images), 240x328 and 256x320."""
+    return torch.load(AUTHORS_REFERENCE / "inputs.pt")
+
+
+@pytest.fixture(scope="session")
+def authors_files(tmp_path_factory):
+    """``<dmzoo name>.pth`` in the authors' format, as their ``Snapshoter`` writes it."""
+    folder = tmp_path_factory.mktemp("authors")
+    for name in AUTHORS_MODELS:
+        torch.save({"model": build_authors_state_dict(name), "optimizer": {}, "scheduler": {}},
+                   folder / f"{name}.pth")
+    return folder
+
+
+@pytest.fixture(scope="session")
+def release_folder(authors_files, tmp_path_factory):
+    """The same files under the names of the authors' release (``dm-lrn_b4.pth``, ...)."""
+    from dmzoo.models import PRETRAINED
+
+    folder = tmp_path_factory.mktemp("release")
+    for tag in PRETRAINED.values():
+        if tag.tag == "mp3d" and tag.model in AUTHORS_MODELS:
+            (folder / tag.file).write_bytes((authors_files / f"{tag.model}.pth").read_bytes())
+    return folder
