@@ -1,9 +1,10 @@
 # Fine-tune a trained DM-LRN on your own RGB-D frames (<root>/rgb, <root>/depth, optional <root>/gt).
 # Without gt/ it trains the paper's way: input = emulated holes in your sensor depth, target = your
-# sensor depth. Start from a checkpoint's weights with
+# sensor depth. It starts from the authors' Matterport3D-trained DM-LRN-B4 (weights only: a new
+# optimizer, epoch 0), downloaded once into the torch hub cache. Offline, or from weights of your
+# own, pass the file instead (the authors' dm-lrn_b4.pth or any dmzoo checkpoint):
 #   dmzoo fit --config recipes/configs/folder_finetune.yaml --data.init_args.root my_frames \
-#             --model.init_args.pretrained false --ckpt_path <trained.ckpt>
-# (--ckpt_path also restores the optimizer and epoch: raise max_epochs above the checkpoint's.)
+#             --model.init_args.model dm_lrn_b4 --model.init_args.init_weights dm-lrn_b4.pth
 seed_everything: 0
 trainer:
   max_epochs: 20
@@ -18,7 +19,7 @@ checkpoint:
 model:
   class_path: dmzoo.module.DepthCompletionModule
   init_args:
-    model: dm_lrn_b4
+    model: dm_lrn_b4.mp3d
     loss: pairwise_log_l1
     lr: 1.0e-5
     pretrained: true
