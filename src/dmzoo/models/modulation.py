@@ -10,6 +10,13 @@ from torch import nn
 from dmzoo.models.lrn import conv1x1, conv3x3, half_size, resize
 
 
+def _at_least(value, minimum: int):
+    """``max(value, minimum)`` for an int, a symbolic int (export) or a traced size tensor."""
+    if isinstance(value, torch.Tensor):
+        return value.clamp(min=minimum)
+    return torch.sym_max(value, minimum)
+
+
 class MaskEncoder(nn.Module):
     """Encode the validity mask at full resolution: conv3x3 1->32, LReLU, conv3x3 32->64, LReLU.
 
@@ -80,8 +87,7 @@ class MaskProjection(nn.Module):
         stride: the decoder scale's stride (32, 16, 8, 4, 2 or 1).
         mode: ``"scale_factor"`` (the authors'): resize by ``1 / stride``, then a 3x3 convolution
             without padding (the SPADE layers resize the result to their input's size). Inputs
-            under ``3 * stride`` pixels, where the authors' model fails, are replicate-padded
-            to that size first;
+            under ``3 * stride`` pixels, where the authors' model fails, are replicate-padded;
             ``"size"``: resize to the decoder map's size, then a padded 3x3 convolution.
     """
 
@@ -97,15 +103,23 @@ class MaskProjection(nn.Module):
     def forward(self, mask_features: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
         if self.mode == "size":
             return self.act(self.conv(resize(mask_features, ref.shape[-2:])))
-        # Below 3 * stride pixels the authors' model cannot run (the unpadded convolution would
-        # see fewer than 3 pixels): replicate-pad up to that size there, a no-op elsewhere.
-        s = self.stride
-        pad_h = torch.sym_max(0, 3 * s - mask_features.shape[-2])
-        pad_w = torch.sym_max(0, 3 * s - mask_features.shape[-1])
-        m = F.pad(mask_features, (0, pad_w, 0, pad_h), mode="replicate")
+        s, (height, width) = self.stride, mask_features.shape[-2:]
+        traced = torch.jit.is_tracing() or torch.compiler.is_compiling()
+        if not traced and height >= 3 * s and width >= 3 * s:  # the authors' computation
+            m = mask_features
+            if s > 1:
+                m = F.interpolate(m, scale_factor=1 / s, mode="bilinear", align_corners=False)
+            return self.act(self.conv(m))
+        # Under 3 * stride pixels the unpadded convolution would see fewer than 3 pixels, and
+        # the authors' model fails. Replicate-padding by 3 * stride, then keeping the first
+        # max(n // stride - 2, 1) outputs, gives the authors' values wherever they exist (the
+        # padding only reaches outputs past those) and one output below. Traced graphs always
+        # take this path, so that one graph serves every size.
+        m = F.pad(mask_features, (0, 3 * s, 0, 3 * s), mode="replicate")
         if s > 1:
             m = F.interpolate(m, scale_factor=1 / s, mode="bilinear", align_corners=False)
-        return self.act(self.conv(m))
+        out = self.act(self.conv(m))
+        return out[..., :_at_least(height // s - 2, 1), :_at_least(width // s - 2, 1)]
 
 
 class DecoderModulation(nn.Module):
