@@ -10,10 +10,12 @@ from dmzoo.data.folder import RGBDFolderDataModule
 from dmzoo.data.kitti import KittiDepthCompletionDataModule
 from dmzoo.data.matterport import MatterportDataModule
 from dmzoo.data.nyuv2 import NYUv2DataModule
+from dmzoo.data.registration import register_depth
 from dmzoo.data.sample import MotorcycleDataModule, load_motorcycle
 from dmzoo.data.sampling import build_emulator, list_emulators, seeded_rng
 from dmzoo.data.scannet import ScanNetDataModule
 
 __all__ = ["DepthDataModule", "KittiDepthCompletionDataModule", "MatterportDataModule",
            "MotorcycleDataModule", "NYUv2DataModule", "RGBDFolderDataModule", "ScanNetDataModule",
-           "build_emulator", "holes", "list_emulators", "load_motorcycle", "sampling", "seeded_rng"]
+           "build_emulator", "holes", "list_emulators", "load_motorcycle", "register_depth", "sampling",
+           "seeded_rng"]
