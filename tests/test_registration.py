@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from dmzoo.data import register_depth
-from dmzoo.data.registration import scale_intrinsics, upsample_depth_nearest
+from dmzoo.data.registration import scale_intrinsics, resize_depth_nearest
 
 WALL_Z = 3.0
 BOX_MIN, BOX_MAX = np.array([-0.35, -0.3, 1.5]), np.array([0.25, 0.3, 1.8])
@@ -88,9 +88,9 @@ def test_identity_registration_returns_the_depth_itself():
     assert np.array_equal(register_depth(depth, K, K, np.eye(4), (6, 8)), depth)
 
 
-def test_nearest_upsampling_copies_values_and_keeps_holes():
+def test_nearest_resizing_copies_values_and_keeps_holes():
     depth = np.array([[1.0, 0.0], [2.0, 3.0]], np.float32)
-    up = upsample_depth_nearest(depth, (4, 6))
+    up = resize_depth_nearest(depth, (4, 6))
     assert np.array_equal(up, np.repeat(np.repeat(depth, 2, 0), 3, 1))
 
 

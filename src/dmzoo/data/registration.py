@@ -3,9 +3,9 @@
 Intrinsics are 3x3 pinhole matrices ``K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` in pixels, with
 pixel ``(u, v)`` centred on integer coordinates (column ``u``, row ``v``). Sizes are (H, W).
 
-* :func:`upsample_depth_nearest` puts depth from a coarser grid of the same camera onto a finer
-  one (an iPhone's 256x192 LiDAR depth onto its colour grid). Each target pixel takes the
-  depth of the source pixel whose area holds its centre, so depths never blend across edges.
+* :func:`resize_depth_nearest` puts depth onto a finer or coarser grid of the same camera (an
+  iPhone's 256x192 LiDAR depth onto its colour grid). Each target pixel takes the depth of the
+  source pixel whose area holds its centre, so depths never blend across edges.
 * :func:`scale_intrinsics` gives the matrix of the same camera on a resized grid.
 * :func:`register_depth` reprojects depth from a separate depth camera (raw Kinect, ToF) into
   the colour camera with a z-buffer.
@@ -29,7 +29,7 @@ def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[i
     return scaled
 
 
-def upsample_depth_nearest(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+def resize_depth_nearest(depth: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """Resize a depth map (metres, 0 = missing) to ``size`` by centre-nearest sampling.
 
     Target pixel ``(v, u)`` reads source pixel ``(floor((v + 0.5) * H / H'), floor((u + 0.5) * W / W'))``.
@@ -57,7 +57,7 @@ def register_depth(depth: np.ndarray, K_depth: np.ndarray, K_color: np.ndarray,
 
     For a colour grid finer than the depth grid, register onto a grid of the depth camera's
     density (``scale_intrinsics(K_color, color_size, smaller)``) and then
-    :func:`upsample_depth_nearest`.
+    :func:`resize_depth_nearest`.
     """
     depth = np.asarray(depth, dtype=np.float32)
     transform = np.asarray(T_color_from_depth, dtype=np.float64)

@@ -1,0 +1,51 @@
+"""Capture layouts: readers for the folders that RGB-D recorders and datasets write.
+
+Each layout is a :class:`~dmzoo.data.layouts.base.CaptureSource` (a frame source with lazy
+indexing, ``stride``, ``confidence_threshold``, ``grid`` and ``image_size``) that also reads its
+own intrinsics. The names are those of ``RGBDFolderDataModule(layout=...)``,
+``dmzoo predict --layout`` and ``dmzoo verify-data``:
+
+=================  ===================================================  =====================
+layout             what                                                 confidence_threshold
+=================  ===================================================  =====================
+``tum``            TUM RGB-D sequence (rgb.txt / depth.txt, depth/5000)  none in the data
+``redwood``        Open3D / Redwood: color/, depth/ mm, JSON intrinsics  none in the data
+``stray``          Stray Scanner: rgb.mp4, depth/ mm, confidence/        1 (drops low)
+``arkitscenes``    ARKitScenes lowres_wide/, lowres_depth/, confidence/  1 (drops low)
+``scannet_sens``   ScanNet .sens files read directly                     none in the data
+=================  ===================================================  =====================
+"""
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from dmzoo.data.base import Discovery, holdout_indices
+from dmzoo.data.layouts.arkitscenes import ArkitScenesSource
+from dmzoo.data.layouts.base import CaptureFrame, CaptureSource, SubsetSource
+from dmzoo.data.layouts.redwood import RedwoodSource
+from dmzoo.data.layouts.scannet_sens import ScanNetSensSource
+from dmzoo.data.layouts.stray import StraySource
+from dmzoo.data.layouts.tum import TumSource
+
+__all__ = ["LAYOUTS", "CaptureFrame", "CaptureSource", "open_capture", "split_capture"]
+
+LAYOUTS: dict[str, type[CaptureSource]] = {
+    source.layout: source for source in (TumSource, RedwoodSource, StraySource, ArkitScenesSource,
+                                         ScanNetSensSource)
+}
+
+
+def open_capture(layout: str, root: str | os.PathLike, **options: Any) -> CaptureSource:
+    """The reader of ``layout`` on ``root``; ``options`` are its keyword arguments."""
+    if layout not in LAYOUTS:
+        raise ValueError(f"unknown capture layout {layout!r}; choose one of 'folder' (rgb/ + depth/), "
+                         f"{', '.join(map(repr, LAYOUTS))}")
+    return LAYOUTS[layout](root, **options)
+
+
+def split_capture(source: CaptureSource, split: str, val_fraction: float) -> Discovery:
+    """One split of a capture: ``val_fraction`` of its frames, evenly spread, for val/test/predict."""
+    held = set(holdout_indices(len(source), val_fraction))
+    indices = [i for i in range(len(source)) if (i in held) != (split == "train")]
+    return Discovery(SubsetSource(source, indices), list(source.problems))

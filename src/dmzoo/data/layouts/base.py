@@ -1,0 +1,215 @@
+"""The frame-source interface every capture layout implements, and what they share.
+
+A layout subclasses :class:`CaptureSource` with two methods: ``_index()`` lists the frames
+(reading only lists, headers and file names, never pixels) and ``_read(entry)`` decodes one
+frame in the recorder's native form (:class:`NativeFrame`). The shared :meth:`CaptureSource.read`
+then applies the confidence threshold, puts colour and depth on one grid, optionally resizes,
+and carries the intrinsics along.
+"""
+from __future__ import annotations
+
+import abc
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+
+from dmzoo.data.base import FrameSource, Problem, RawSample
+from dmzoo.data.io import DataError, _open_image, check_sizes, require_dir, resize_rgb
+from dmzoo.data.registration import resize_depth_nearest, scale_intrinsics
+
+Grid = Literal["depth", "rgb"]
+GRIDS: tuple[str, ...] = ("depth", "rgb")
+MILLIMETRES = 1000.0
+"""Stored units per metre of millimetre depth PNGs."""
+
+
+@dataclass
+class NativeFrame:
+    """One frame as the recorder stored it; ``*_file`` name the files for error messages.
+
+    ``depth`` float32 metres (0 = missing) on its own grid; ``confidence`` uint8 on the depth grid
+    (higher = more reliable) or None; ``K_rgb`` / ``K_depth`` 3x3 intrinsics of each grid, None
+    when the layout does not give them (one of them is derived from the other by scaling).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    rgb_file: str
+    depth_file: str
+    confidence: np.ndarray | None = None
+    confidence_file: str = ""
+    K_rgb: np.ndarray | None = None
+    K_depth: np.ndarray | None = None
+
+
+@dataclass
+class CaptureFrame:
+    """One frame on a single grid: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres with
+    0 = missing (confidence threshold applied), ``confidence`` (H, W) uint8 or None,
+    ``intrinsics`` the 3x3 matrix of this grid or None, ``key`` the frame's file for caches."""
+
+    name: str
+    rgb: np.ndarray
+    depth: np.ndarray
+    confidence: np.ndarray | None
+    intrinsics: np.ndarray | None
+    key: str
+
+
+class CaptureSource(FrameSource):
+    """A recorder's capture folder as a :class:`~dmzoo.data.base.FrameSource` (no ground truth).
+
+    Args:
+        root: the capture folder.
+        stride: keep every ``stride``-th frame of the capture (consecutive frames are near-duplicates).
+        confidence_threshold: depth pixels whose confidence is below it become 0 (missing);
+            None = the layout's ``default_confidence_threshold``; 0 keeps every reading.
+        grid: ``"depth"`` puts colour onto the depth grid (area averaging; the default: no depth
+            pixel is duplicated) or ``"rgb"`` puts depth onto the colour grid (centre-nearest, so
+            depths never blend across edges).
+        image_size: (H, W) to resize the aligned frame to afterwards, or None.
+    """
+
+    layout: ClassVar[str] = "capture"
+    default_confidence_threshold: ClassVar[int] = 0
+    has_sensor = True
+    has_gt = False
+
+    def __init__(self, root: str | os.PathLike, *, stride: int = 1, confidence_threshold: int | None = None,
+                 grid: Grid = "depth", image_size: tuple[int, int] | None = None) -> None:
+        self.root = require_dir(root, f"{self.layout} capture folder", "pass the folder the recorder wrote")
+        if int(stride) < 1:
+            raise ValueError(f"stride must be >= 1 (keep every stride-th frame), got {stride}")
+        if grid not in GRIDS:
+            raise ValueError(f"grid must be 'depth' (colour onto the depth grid) or 'rgb' (depth onto the "
+                             f"colour grid), got {grid!r}")
+        threshold = self.default_confidence_threshold if confidence_threshold is None else confidence_threshold
+        if int(threshold) < 0:
+            raise ValueError(f"confidence_threshold must be >= 0, got {confidence_threshold}")
+        self.stride = int(stride)
+        self.confidence_threshold = int(threshold)
+        self.grid = grid
+        self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
+        self._entries: list[Any] | None = None
+        self._problems: list[Problem] = []
+
+    # --- to implement -------------------------------------------------------------------------
+    @abc.abstractmethod
+    def _index(self) -> tuple[list[Any], list[Problem]]:
+        """All frames in capture order (records with a ``name``) and the defects found on the way."""
+
+    @abc.abstractmethod
+    def _read(self, entry: Any) -> NativeFrame:
+        """Decode one frame; raise :class:`DataError` naming the file on any defect."""
+
+    # --- shared ---------------------------------------------------------------------------------
+    @property
+    def entries(self) -> list[Any]:
+        """The kept frames (every ``stride``-th), indexed on first use."""
+        if self._entries is None:
+            entries, self._problems = self._index()
+            self._entries = entries[::self.stride]
+        return self._entries
+
+    @property
+    def problems(self) -> list[Problem]:
+        """Defects found while indexing (frames with a missing partner file, ...)."""
+        self.entries  # noqa: B018 (indexes on first use)
+        return self._problems
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def name(self, index: int) -> str:
+        return self.entries[index].name
+
+    def read(self, index: int) -> CaptureFrame:
+        """Frame ``index`` on one grid with the confidence threshold applied (see the class doc)."""
+        entry = self.entries[index]
+        native = self._read(entry)
+        depth, confidence = native.depth, native.confidence
+        if confidence is not None:
+            if confidence.shape != depth.shape:
+                raise DataError(f"{native.confidence_file}: confidence map is {confidence.shape[0]}x"
+                                f"{confidence.shape[1]} but its depth map {native.depth_file} is "
+                                f"{depth.shape[0]}x{depth.shape[1]}; they must come from the same frame")
+            if self.confidence_threshold > 0:
+                depth = np.where(confidence >= self.confidence_threshold, depth, np.float32(0))
+        check_sizes(native.rgb_file, native.rgb.shape, native.depth_file, depth.shape, exact=False)
+        rgb_size, depth_size = native.rgb.shape[:2], depth.shape
+        K = _intrinsics_on(native.K_rgb, rgb_size, native.K_depth, depth_size, self.grid)
+        rgb = native.rgb
+        if self.grid == "depth":
+            rgb = resize_rgb(rgb, depth_size)
+        else:
+            depth = resize_depth_nearest(depth, rgb_size)
+            confidence = None if confidence is None else resize_depth_nearest(confidence, rgb_size)
+        if self.image_size is not None and self.image_size != depth.shape:
+            if K is not None:
+                K = scale_intrinsics(K, depth.shape, self.image_size)
+            rgb = resize_rgb(rgb, self.image_size)
+            depth = resize_depth_nearest(depth, self.image_size)
+            confidence = None if confidence is None else resize_depth_nearest(confidence, self.image_size)
+        return CaptureFrame(entry.name, rgb, depth.astype(np.float32, copy=False), confidence, K,
+                            key=native.rgb_file)
+
+    def load(self, index: int) -> RawSample:
+        frame = self.read(index)
+        return RawSample(name=frame.name, rgb=frame.rgb, sensor=frame.depth, gt=None, key=frame.key)
+
+
+def _intrinsics_on(K_rgb: np.ndarray | None, rgb_size: tuple[int, int], K_depth: np.ndarray | None,
+                   depth_size: tuple[int, int], grid: Grid) -> np.ndarray | None:
+    """The intrinsics of the chosen grid, scaled from the other grid's when only that is known."""
+    if grid == "depth":
+        return K_depth if K_depth is not None else (
+            None if K_rgb is None else scale_intrinsics(K_rgb, rgb_size, depth_size))
+    return K_rgb if K_rgb is not None else (
+        None if K_depth is None else scale_intrinsics(K_depth, depth_size, rgb_size))
+
+
+class SubsetSource(FrameSource):
+    """The frames ``indices`` of a :class:`CaptureSource` (one split of a capture)."""
+
+    has_gt = False
+
+    def __init__(self, source: CaptureSource, indices: list[int]) -> None:
+        self.source = source
+        self.indices = list(indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def name(self, index: int) -> str:
+        return self.source.name(self.indices[index])
+
+    def read(self, index: int) -> CaptureFrame:
+        return self.source.read(self.indices[index])
+
+    def load(self, index: int) -> RawSample:
+        return self.source.load(self.indices[index])
+
+
+def pinhole(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """The 3x3 intrinsic matrix of focal lengths and principal point in pixels."""
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def read_confidence_png(path: Path) -> np.ndarray:
+    """Read an 8-bit confidence PNG (ARKit levels 0 = low, 1 = medium, 2 = high) as uint8."""
+    image = _open_image(path)
+    if image.mode not in ("L", "P"):
+        raise DataError(f"{os.fspath(path)}: expected an 8-bit single-channel confidence PNG (values 0, 1, 2), "
+                        f"found Pillow mode {image.mode!r}")
+    return np.asarray(image, dtype=np.uint8)
+
+
+def frames_by_stem(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
+    """File stem -> file for the files of ``folder`` (not recursive) with one of ``suffixes``."""
+    if not folder.is_dir():
+        return {}
+    return {entry.stem: entry for entry in sorted(folder.iterdir())
+            if entry.is_file() and entry.suffix.lower() in suffixes}
