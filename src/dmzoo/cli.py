@@ -20,6 +20,8 @@ Other subcommands::
     dmzoo export  --checkpoint run.ckpt --format onnx|torchscript [--output model.onnx]
     dmzoo predict --checkpoint run.ckpt --input <folder with rgb/ depth/> --output <folder>
                   [--intrinsics FX FY CX CY] [--depth-scale 1000] [--png-scale 1000]
+                  [--layout tum|redwood|stray|arkitscenes|scannet_sens] [--stride K]
+                  [--confidence-threshold C] [--grid depth|rgb] [-o KEY=VALUE ...]
 
 ``dmzoo predict`` with ``--input`` runs the folder prediction of :mod:`dmzoo.inference`;
 without it, it is LightningCLI's ``predict`` on a config's DataModule.
@@ -120,7 +122,9 @@ def export_main(argv: Sequence[str]) -> int:
 def predict_folder_main(argv: Sequence[str]) -> int:
     """``dmzoo predict --input``: complete a folder of frames; 0 = all written, 1 = some missing or
     unreadable (the rest written), 2 = bad arguments."""
-    from dmzoo.inference import load_module, predict_folder
+    from dmzoo.data.layouts import LAYOUTS, open_capture
+    from dmzoo.data.verify import parse_option
+    from dmzoo.inference import load_module, predict_capture, predict_folder
 
     parser = argparse.ArgumentParser(prog="dmzoo predict", description="Complete the depth of a folder "
                                      "with rgb/ and depth/ (see dmzoo.inference for the files written).")
@@ -136,12 +140,29 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     parser.add_argument("--device", default=None, help="e.g. cpu or cuda (default: cpu)")
     parser.add_argument("--align-median", action=argparse.BooleanOptionalAction, default=None,
                         help="median-align to the sensor (default: the checkpoint's setting)")
+    parser.add_argument("--layout", choices=("folder", *LAYOUTS), default="folder",
+                        help="the input's capture layout (see dmzoo.data.layouts); its own intrinsics "
+                             "write the PLY files; --depth-scale is for 'folder' only")
+    parser.add_argument("--stride", type=int, default=1, help="capture layouts: every k-th frame")
+    parser.add_argument("--confidence-threshold", type=int, default=None,
+                        help="capture layouts: readings below this confidence count as missing")
+    parser.add_argument("--grid", choices=("depth", "rgb"), default="depth",
+                        help="capture layouts: colour onto the depth grid, or depth onto the colour grid")
+    parser.add_argument("-o", "--layout-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="a capture layout option, e.g. -o camera=freiburg2")
     args = parser.parse_args(list(argv))
     try:
         module = load_module(args.checkpoint)
-        report = predict_folder(module, args.input, args.output, depth_scale=args.depth_scale,
-                                png_scale=args.png_scale, intrinsics=args.intrinsics, device=args.device,
-                                align_median=args.align_median)
+        if args.layout == "folder":
+            report = predict_folder(module, args.input, args.output, depth_scale=args.depth_scale,
+                                    png_scale=args.png_scale, intrinsics=args.intrinsics, device=args.device,
+                                    align_median=args.align_median)
+        else:
+            source = open_capture(args.layout, args.input, stride=args.stride,
+                                  confidence_threshold=args.confidence_threshold, grid=args.grid,
+                                  **dict(parse_option(text) for text in args.layout_option))
+            report = predict_capture(module, source, args.output, png_scale=args.png_scale,
+                                     intrinsics=args.intrinsics, device=args.device, align_median=args.align_median)
     except ValueError as error:
         print(f"dmzoo predict: error: {error}", file=sys.stderr)
         return 2

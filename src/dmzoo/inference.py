@@ -23,10 +23,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from dmzoo.data.layouts import CaptureSource
 from dmzoo.models.base import DepthCompletionModel
 from dmzoo.module import DepthCompletionModule
 
-__all__ = ["FolderPrediction", "Intrinsics", "complete", "load_module", "predict_folder",
+__all__ = ["FolderPrediction", "Intrinsics", "complete", "load_module", "predict_capture", "predict_folder",
            "write_depth_png", "write_color_png", "write_ply"]
 
 ModelOrCheckpoint = DepthCompletionModule | DepthCompletionModel | str | os.PathLike
@@ -249,4 +250,40 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         if camera is not None:
             write_ply(f"{target}.ply", depth, rgb, camera)
         report.written.append(stem)
+    return report
+
+
+def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSource, output_dir: str | os.PathLike,
+                    png_scale: float = 1000.0, intrinsics: Intrinsics | Sequence[float] | np.ndarray | None = None,
+                    device: str | torch.device | None = None, align_median: bool | None = None,
+                    cmap: str = "turbo") -> FolderPrediction:
+    """Complete every frame of a capture layout (:mod:`dmzoo.data.layouts`) into the files of the module doc.
+
+    The PLY files use ``intrinsics`` when given, else the layout's own for each frame. Frames
+    the layout could not pair are listed in ``missing``; frames that fail to read in ``failed``.
+    """
+    from dmzoo.data.io import DataError
+
+    if png_scale <= 0:
+        raise ValueError(f"png_scale must be positive (stored units per metre), got {png_scale}")
+    camera = Intrinsics.from_any(intrinsics) if intrinsics is not None else None
+    network, aligned = _as_network(model_or_checkpoint)
+    out = Path(output_dir)
+    report = FolderPrediction(missing=[str(problem) for problem in source.problems])
+    for index in range(len(source)):
+        try:
+            frame = source.read(index)
+        except DataError as error:
+            report.failed.append(f"{source.name(index)}: {error}")
+            continue
+        depth = complete(frame.rgb, frame.depth, network, device=device,
+                         align_median=aligned if align_median is None else align_median)
+        target = out / frame.name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_depth_png(f"{target}_depth.png", depth, png_scale)
+        write_color_png(f"{target}_color.png", depth, cmap)
+        frame_camera = camera or (Intrinsics.from_any(frame.intrinsics) if frame.intrinsics is not None else None)
+        if frame_camera is not None:
+            write_ply(f"{target}.ply", depth, frame.rgb, frame_camera)
+        report.written.append(frame.name)
     return report

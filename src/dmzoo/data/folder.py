@@ -10,6 +10,9 @@ Layout under ``root``::
 Stems may contain sub-folders (``rgb/seq1/000010.jpg`` pairs with ``depth/seq1/000010.png``).
 Without ``gt/`` the DataModule trains with the paper's strategy: input = emulated sensor made
 from the real depth, target = the real depth. This is the fine-tuning path for custom data.
+
+``layout`` reads a recorder's own capture folder instead (``tum``, ``redwood``, ``stray``,
+``arkitscenes``, ``scannet_sens``; see :mod:`dmzoo.data.layouts`), without ground truth.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from dmzoo.data.base import (DepthDataModule, Discovery, FrameListSource, Proble
                              holdout_indices)
 from dmzoo.data.io import (DataError, check_sizes, read_depth_array, read_rgb, require_dir, resize_depth,
                            resize_rgb)
+from dmzoo.data.layouts import open_capture, split_capture
 
 RGB_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEPTH_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
@@ -93,6 +97,16 @@ class RGBDFolderDataModule(DepthDataModule):
         input_mode: default ``"sensor"`` with ``gt/``, else ``"emulate_from_sensor"`` (the paper's
             no-ground-truth training).
         eval_input_mode: default: the same as ``input_mode``.
+        layout: ``"folder"`` (this layout) or a capture layout of :mod:`dmzoo.data.layouts`, which
+            reads its own depth units and ignores ``depth_scale``, ``gt_scale`` and
+            ``resize_rgb_to_depth``.
+        stride: keep every ``stride``-th frame (sorted stems, or capture order).
+        confidence_threshold: capture layouts with confidence maps: readings below it count as
+            missing, in the input and in the training target; None = the layout's default.
+        grid: capture layouts: ``"depth"`` puts colour onto the depth grid, ``"rgb"`` depth onto
+            the colour grid (nearest, never blending depths).
+        layout_options: further arguments of the layout's reader (e.g. ``{"camera": "freiburg2"}``
+            for ``tum``).
         **kwargs: shared options of :class:`~dmzoo.data.base.DepthDataModule`.
     """
 
@@ -102,10 +116,18 @@ class RGBDFolderDataModule(DepthDataModule):
 
     def __init__(self, root: str | os.PathLike, *, depth_scale: float = 1000.0, gt_scale: float | None = None,
                  image_size: tuple[int, int] | None = None, resize_rgb_to_depth: bool = False,
-                 val_fraction: float = 0.1, input_mode: str | None = None, **kwargs: Any) -> None:
+                 val_fraction: float = 0.1, input_mode: str | None = None, layout: str = "folder",
+                 stride: int = 1, confidence_threshold: int | None = None, grid: str = "depth",
+                 layout_options: dict[str, Any] | None = None, **kwargs: Any) -> None:
         root_path = require_dir(root, f"{self.dataset_name} root",
                                 "pass the folder holding rgb/ and depth/")
-        self.has_gt = (root_path / "gt").is_dir()
+        self.capture = None if layout == "folder" else open_capture(
+            layout, root_path, stride=stride, confidence_threshold=confidence_threshold, grid=grid,
+            image_size=image_size, **(layout_options or {}))
+        if int(stride) < 1:
+            raise ValueError(f"stride must be >= 1 (keep every stride-th frame), got {stride}")
+        self.stride = int(stride)
+        self.has_gt = self.capture is None and (root_path / "gt").is_dir()
         super().__init__(root, input_mode=input_mode or ("sensor" if self.has_gt else "emulate_from_sensor"),
                          **kwargs)
         if depth_scale <= 0 or (gt_scale is not None and gt_scale <= 0):
@@ -136,6 +158,8 @@ class RGBDFolderDataModule(DepthDataModule):
         return [stem for i, stem in enumerate(stems) if i in held]
 
     def discover(self, split: Split) -> Discovery:
+        if self.capture is not None:
+            return split_capture(self.capture, split, self.val_fraction)
         rgb_dir = require_dir(self.root / "rgb", "colour folder", "put the colour images in <root>/rgb/")
         depth_dir = require_dir(self.root / "depth", "depth folder", "put the depth maps in <root>/depth/")
         rgb_files, problems = index_folder(rgb_dir, RGB_SUFFIXES)
@@ -149,7 +173,7 @@ class RGBDFolderDataModule(DepthDataModule):
             problems.append(Problem(os.fspath(depth_files[stem]), f"depth map has no colour image "
                                     f"{rgb_dir / stem}.(jpg|jpeg|png)"))
         frames: list[_FolderFrame] = []
-        for stem in self._split_stems(split, sorted(rgb_files)):
+        for stem in self._split_stems(split, sorted(rgb_files)[::self.stride]):
             rgb = rgb_files.get(stem)
             if rgb is None:
                 problems.append(Problem(os.fspath(rgb_dir / stem), "listed stem has no colour image "

@@ -22,6 +22,7 @@ from dmzoo.data.base import DepthDataModule, FrameSource, Problem
 from dmzoo.data.folder import RGBDFolderDataModule
 from dmzoo.data.io import DataError
 from dmzoo.data.kitti import KittiDepthCompletionDataModule
+from dmzoo.data.layouts import LAYOUTS
 from dmzoo.data.matterport import MatterportDataModule
 from dmzoo.data.nyuv2 import NYUv2DataModule
 from dmzoo.data.scannet import ScanNetDataModule
@@ -195,7 +196,9 @@ def parse_option(text: str) -> tuple[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dmzoo verify-data", description=__doc__.splitlines()[0])
-    parser.add_argument("dataset", choices=sorted(DATAMODULES), help="which dataset layout to expect")
+    parser.add_argument("dataset", choices=sorted([*DATAMODULES, *LAYOUTS]),
+                        help="which dataset layout to expect; a capture layout name (tum, stray, ...) "
+                             "means the folder DataModule with that layout")
     parser.add_argument("root", help="the dataset root folder")
     parser.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
                         help="a DataModule argument, e.g. -o raw_root=/data/kitti_raw -o depth_scale=1000")
@@ -211,7 +214,9 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         options = dict(parse_option(text) for text in args.option)
-        datamodule = DATAMODULES[args.dataset](args.root, **options)
+        if args.dataset in LAYOUTS:
+            options["layout"] = args.dataset
+        datamodule = DATAMODULES.get(args.dataset, RGBDFolderDataModule)(args.root, **options)
     except (ValueError, TypeError) as error:
         print(f"error: {error}", file=out)
         return 2

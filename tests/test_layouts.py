@@ -1,0 +1,152 @@
+"""Capture layouts: probe metres, intrinsics, pairing, confidence, stride and bad captures."""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+import capture_fixtures as F
+from dmzoo.data.folder import RGBDFolderDataModule
+from dmzoo.data.io import DataError
+from dmzoo.data.layouts import open_capture
+from dmzoo.data.layouts.tum import associate
+from dmzoo.data.verify import main as verify_main
+
+
+def write(layout: str, tmp_path, **kwargs) -> F.Capture:
+    return F.WRITERS[layout](tmp_path, **kwargs)
+
+
+@pytest.mark.parametrize("layout", sorted(F.WRITERS))
+def test_each_layout_reads_probe_metres_intrinsics_and_pairs(tmp_path, layout):
+    capture = write(layout, tmp_path)
+    source = open_capture(layout, capture.root, confidence_threshold=0)
+    assert [source.name(i) for i in range(len(source))] == capture.names
+    assert source.problems == []
+    for i in range(len(source)):
+        frame = source.read(i)
+        assert frame.rgb.shape == (48, 64, 3) and frame.rgb.dtype == np.uint8
+        assert frame.depth.shape == (48, 64) and frame.depth.dtype == np.float32
+        assert frame.depth[F.PROBE] == pytest.approx(F.probe_metres(i), abs=1e-6)
+        assert abs(int(np.median(frame.rgb)) - F.grey(i)) <= 3  # the colour of the same frame
+        np.testing.assert_allclose(frame.intrinsics, capture.K_depth, rtol=1e-6)
+
+
+def test_tum_pairs_like_associate_py_and_skips_the_unpaired_depth(tmp_path):
+    assert associate([1.0, 1.03], [1.015, 1.02, 1.06]) == [(1.0, 1.015), (1.03, 1.02)]
+    capture = F.write_tum(tmp_path, frames=2)
+    source = open_capture("tum", capture.root)
+    assert len(source) == 2  # depth.txt's extra stamp 0.5 s later has no colour partner
+
+
+def test_tum_intrinsics_from_a_camera_name_or_a_file(tmp_path):
+    capture = F.write_tum(tmp_path, frames=1, name="my_sequence")
+    assert open_capture("tum", capture.root).read(0).intrinsics is None
+    K = open_capture("tum", capture.root, camera="freiburg1").read(0).intrinsics
+    np.testing.assert_allclose(K, F.pinhole(517.3, 516.5, 318.6, 255.3))
+    calibration = tmp_path / "calibration.txt"
+    calibration.write_text("# fx fy cx cy d0 d1 d2 d3 d4\n525.0 525.0 319.5 239.5 0.1 0 0 0 0\n")
+    K = open_capture("tum", capture.root, intrinsics_file=calibration).read(0).intrinsics
+    np.testing.assert_allclose(K, F.pinhole(525.0, 525.0, 319.5, 239.5))
+
+
+def test_stride_and_seeking_read_the_right_video_frames(tmp_path):
+    capture = F.write_stray(tmp_path, frames=6)
+    strided = open_capture("stray", capture.root, stride=2)
+    assert [strided.name(i) for i in range(len(strided))] == ["000000", "000002", "000004"]
+    source = open_capture("stray", capture.root)
+    for i in (5, 0, 3, 4, 1, 2):  # backwards seeks, forward decoding and a skip
+        frame = source.read(i)
+        assert abs(int(np.median(frame.rgb)) - F.grey(i)) <= 3
+        assert frame.depth[F.PROBE] == pytest.approx(F.probe_metres(i))
+
+
+def test_confidence_threshold_masks_depth_per_layout_default(tmp_path):
+    capture = F.write_stray(tmp_path, frames=1)
+    native = F.depth_metres(0, (48, 64))
+    low, medium = native[:, -3] > 0, native[:, -2] > 0
+    default = open_capture("stray", capture.root).read(0).depth  # threshold 1 drops level 0
+    assert not default[:, -3].any() and np.array_equal(default[:, -2] > 0, medium)
+    strict = open_capture("stray", capture.root, confidence_threshold=2).read(0).depth
+    assert not strict[:, -2].any()
+    everything = open_capture("stray", capture.root, confidence_threshold=0).read(0).depth
+    assert np.array_equal(everything[:, -3] > 0, low)
+
+
+def test_low_confidence_is_missing_in_the_input_and_the_training_target(tmp_path):
+    capture = F.write_arkitscenes(tmp_path, frames=3)
+    datamodule = RGBDFolderDataModule(capture.root, layout="arkitscenes", augment=False, val_fraction=0.34,
+                                      emulator="uniform", emulator_kwargs={"num_points": 500})
+    assert datamodule.input_mode == "emulate_from_sensor"
+    datamodule.setup("fit")
+    assert len(datamodule.datasets["train"]) == 2 and len(datamodule.datasets["val"]) == 1
+    item = datamodule.datasets["train"][0]
+    assert not item["gt"][0, :, -3].any() and not item["depth"][0, :, -3].any()
+    assert item["gt"][0, :, -2].count_nonzero() > 0
+
+
+def test_rgb_grid_upsamples_depth_without_new_values(tmp_path):
+    capture = F.write_stray(tmp_path, frames=1)
+    frame = open_capture("stray", capture.root, grid="rgb", confidence_threshold=0).read(0)
+    assert frame.depth.shape == (120, 160) and frame.confidence.shape == (120, 160)
+    stored = np.rint(F.depth_metres(0, (48, 64)) * 1000).astype(np.float32) / np.float32(1000)
+    assert set(np.unique(frame.depth)) <= set(np.unique(stored))
+    np.testing.assert_allclose(frame.intrinsics, F.pinhole(*F.STRAY_K_VIDEO))
+
+
+def test_missing_depth_txt_names_the_file(tmp_path):
+    capture = F.write_tum(tmp_path, frames=1)
+    (capture.root / "depth.txt").unlink()
+    with pytest.raises(DataError, match=rf"{capture.root / 'depth.txt'}: TUM file list does not exist"):
+        RGBDFolderDataModule(capture.root, layout="tum").setup("fit")
+
+
+def test_timestamps_beyond_the_tolerance_name_the_lists(tmp_path):
+    capture = F.write_tum(tmp_path, frames=2)
+    lines = (capture.root / "depth.txt").read_text().splitlines()
+    shifted = [line if line.startswith("#") else f"{float(line.split()[0]) + 100:.6f} {line.split()[1]}"
+               for line in lines]
+    (capture.root / "depth.txt").write_text("\n".join(shifted) + "\n")
+    with pytest.raises(DataError, match=r"depth.txt: no depth timestamp lies within 0.02 s of a colour "
+                                        r"timestamp in .*rgb.txt \(the closest pair is 99.9\d\d s apart\)"):
+        len(open_capture("tum", capture.root))
+
+
+def test_truncated_video_names_the_file(tmp_path):
+    capture = F.write_stray(tmp_path, frames=3)
+    video = capture.root / "rgb.mp4"
+    video.write_bytes(video.read_bytes()[: video.stat().st_size // 2])
+    out = io.StringIO()
+    assert verify_main(["stray", str(capture.root)], out=out) == 1
+    assert f"{video}: not a readable video" in out.getvalue() and "truncated" in out.getvalue()
+
+
+def test_confidence_of_the_wrong_size_names_the_file(tmp_path):
+    capture = F.write_stray(tmp_path, frames=1)
+    bad = capture.root / "confidence" / "000000.png"
+    F.write_png(bad, np.full((24, 32), 2, np.uint8))
+    with pytest.raises(DataError, match=rf"{bad}: confidence map is 24x32 but its depth map .*000000.png is 48x64"):
+        open_capture("stray", capture.root).read(0)
+
+
+def test_unpaired_and_truncated_files_are_problems_with_their_paths(tmp_path):
+    arkit = F.write_arkitscenes(tmp_path / "a", frames=2)
+    pincam = next((arkit.root / f"{F.ARKIT_VIDEO_ID}_frames" / "lowres_wide_intrinsics").iterdir())
+    pincam.unlink()
+    source = open_capture("arkitscenes", arkit.root)
+    assert len(source) == 1 and f"no intrinsics {pincam}" in str(source.problems[0])
+    sens = F.write_sens(tmp_path / "s", frames=3)
+    path = sens.root / "scene0000_00" / "scene0000_00.sens"
+    path.write_bytes(path.read_bytes()[:-300])
+    source = open_capture("scannet_sens", sens.root)
+    assert len(source) == 2
+    assert str(source.problems[0]) == (f"{path}: file ends inside frame 2 of 3; the .sens file is truncated, "
+                                       "download it again")
+
+
+def test_verify_data_knows_every_layout_by_name(tmp_path):
+    capture = F.write_redwood(tmp_path, frames=5)
+    out = io.StringIO()
+    assert verify_main(["redwood", str(capture.root)], out=out) == 0, out.getvalue()
+    assert "usable: no problems found." in out.getvalue()
