@@ -150,3 +150,24 @@ def test_verify_data_knows_every_layout_by_name(tmp_path):
     out = io.StringIO()
     assert verify_main(["redwood", str(capture.root)], out=out) == 0, out.getvalue()
     assert "usable: no problems found." in out.getvalue()
+
+
+def test_fine_tune_config_trains_on_a_capture_and_predict_writes_ply_with_its_intrinsics(tmp_path, capsys):
+    from dmzoo.cli import main
+
+    capture = F.write_tum(tmp_path, frames=6)
+    runs = tmp_path / "runs"
+    assert main(["fit", "--config", "recipes/configs/folder_finetune.yaml", "--data.init_args.root",
+                 str(capture.root), "--data.init_args.layout", "tum", "--data.init_args.num_workers", "0",
+                 "--data.init_args.batch_size", "2", "--model.init_args.model", "dm_lrn_b0",
+                 "--model.init_args.pretrained", "false", "--trainer.max_epochs", "1",
+                 "--trainer.accelerator", "cpu", "--trainer.enable_progress_bar", "false",
+                 "--trainer.default_root_dir", str(runs)]) == 0
+    checkpoint = runs / "checkpoints" / "last.ckpt"
+    assert checkpoint.is_file()
+    out = tmp_path / "predicted"
+    assert main(["predict", "--checkpoint", str(checkpoint), "--input", str(capture.root), "--layout", "tum",
+                 "--stride", "3", "--output", str(out)]) == 0
+    assert f"wrote 2 frame(s) to {out}" in capsys.readouterr().out
+    header = (out / f"{capture.names[3]}.ply").read_bytes()[:200]
+    assert header.startswith(b"ply\n") and (out / f"{capture.names[0]}_depth.png").is_file()
