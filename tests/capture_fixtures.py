@@ -3,7 +3,7 @@
 Every writer makes ``frames`` frames whose depth map holds ``probe_metres(i)`` at ``PROBE`` (on
 the depth grid; the rest is a smooth ramp with a hole lattice) and whose colour is one flat
 grey level ``grey(i)``, so a test can tell which colour was paired with which depth. The sizes
-default to tiny; the benchmark passes the real ones.
+default to tiny; the benchmark passes the real ones and ``textured=True``.
 """
 from __future__ import annotations
 
@@ -54,8 +54,14 @@ def write_png(path: Path, values: np.ndarray) -> None:
     Image.fromarray(values).save(path)
 
 
-def flat_rgb(index: int, size: tuple[int, int]) -> np.ndarray:
-    return np.full((*size, 3), grey(index), np.uint8)
+def flat_rgb(index: int, size: tuple[int, int], textured: bool = False) -> np.ndarray:
+    """Grey level ``grey(index)``; ``textured`` adds diagonal stripes of +-10 (median kept) so that
+    image and video decoding cost what a real picture costs."""
+    rgb = np.full((*size, 3), grey(index), np.int16)
+    if textured:
+        rows, cols = np.mgrid[0:size[0], 0:size[1]]
+        rgb += (((rows * 7 + cols * 3 + index * 5) % 21) - 10)[..., None].astype(np.int16)
+    return rgb.astype(np.uint8)
 
 
 def pinhole(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
@@ -67,7 +73,7 @@ TUM_JITTER_S = (0.011, -0.007, 0.013, 0.004, -0.012, 0.009)
 
 
 def write_tum(parent: Path, frames: int = 3, size: tuple[int, int] = (48, 64),
-              name: str = "rgbd_dataset_freiburg2_desk") -> Capture:
+              name: str = "rgbd_dataset_freiburg2_desk", textured: bool = False) -> Capture:
     """A TUM sequence: rgb.txt/depth.txt with the benchmark's comment header, depth x5000.
 
     Depth stamps are the colour stamps plus a jitter under 0.02 s; depth.txt also lists one
@@ -80,7 +86,7 @@ def write_tum(parent: Path, frames: int = 3, size: tuple[int, int] = (48, 64),
     for i in range(frames):
         rgb_stamp = f"{TUM_BASE_STAMP + i / 30:.6f}"
         depth_stamp = f"{TUM_BASE_STAMP + i / 30 + TUM_JITTER_S[i % len(TUM_JITTER_S)]:.6f}"
-        write_png(root / "rgb" / f"{rgb_stamp}.png", flat_rgb(i, size))
+        write_png(root / "rgb" / f"{rgb_stamp}.png", flat_rgb(i, size, textured))
         write_png(root / "depth" / f"{depth_stamp}.png",
                   np.rint(depth_metres(i, size) * 5000).astype(np.uint16))
         rgb_lines.append(f"{rgb_stamp} rgb/{rgb_stamp}.png")
@@ -95,10 +101,10 @@ def write_tum(parent: Path, frames: int = 3, size: tuple[int, int] = (48, 64),
 
 
 # -------------------------------------------------------------------------------------- redwood
-def write_redwood(root: Path, frames: int = 3, size: tuple[int, int] = (48, 64)) -> Capture:
+def write_redwood(root: Path, frames: int = 3, size: tuple[int, int] = (48, 64), textured: bool = False) -> Capture:
     """color/000000.jpg, depth/000000.png (mm) and Open3D's camera_intrinsic.json."""
     for i in range(frames):
-        write_png(root / "color" / f"{i:06d}.jpg", flat_rgb(i, size))
+        write_png(root / "color" / f"{i:06d}.jpg", flat_rgb(i, size, textured))
         write_png(root / "depth" / f"{i:06d}.png", np.rint(depth_metres(i, size) * 1000).astype(np.uint16))
     fx, fy, cx, cy = 57.5, 58.0, 31.5, 23.5
     (root / "camera_intrinsic.json").write_text(json.dumps(
@@ -136,10 +142,11 @@ STRAY_K_VIDEO = (144.0, 144.0, 79.5, 59.5)
 
 
 def write_stray(root: Path, frames: int = 4, video_size: tuple[int, int] = (120, 160),
-                depth_size: tuple[int, int] = (48, 64)) -> Capture:
-    """rgb.mp4, depth/000000.png (mm), confidence/000000.png, camera_matrix.csv, odometry.csv."""
+                depth_size: tuple[int, int] = (48, 64), textured: bool = False, gop: int = 2) -> Capture:
+    """rgb.mp4 (a keyframe every ``gop`` frames), depth/000000.png (mm), confidence/000000.png,
+    camera_matrix.csv, odometry.csv."""
     root.mkdir(parents=True, exist_ok=True)
-    write_video(root / "rgb.mp4", [flat_rgb(i, video_size) for i in range(frames)])
+    write_video(root / "rgb.mp4", [flat_rgb(i, video_size, textured) for i in range(frames)], gop=gop)
     odometry = ["timestamp, frame, x, y, z, qx, qy, qz, qw"]
     for i in range(frames):
         write_png(root / "depth" / f"{i:06d}.png", np.rint(depth_metres(i, depth_size) * 1000).astype(np.uint16))
@@ -155,18 +162,23 @@ def write_stray(root: Path, frames: int = 4, video_size: tuple[int, int] = (120,
 
 # ---------------------------------------------------------------------------------- arkitscenes
 ARKIT_VIDEO_ID = "41069025"
-ARKIT_STAMPS = ("98.111", "98.211", "98.311", "98.411", "98.511", "98.611")
 
 
-def write_arkitscenes(parent: Path, frames: int = 3, size: tuple[int, int] = (48, 64)) -> Capture:
+def arkit_stamp(index: int) -> str:
+    """ARKitScenes-style seconds with three decimals, 10 frames per second from 98.111."""
+    return f"{98.111 + 0.1 * index:.3f}"
+
+
+def write_arkitscenes(parent: Path, frames: int = 3, size: tuple[int, int] = (48, 64),
+                      textured: bool = False) -> Capture:
     """``<id>/<id>_frames/`` with lowres_wide/, lowres_depth/, confidence/ and .pincam files."""
     root = parent / ARKIT_VIDEO_ID
     frames_dir = root / f"{ARKIT_VIDEO_ID}_frames"
     names = []
     fx, fy, cx, cy = 53.0, 53.0, 31.7, 23.9
     for i in range(frames):
-        stem = f"{ARKIT_VIDEO_ID}_{ARKIT_STAMPS[i]}"
-        write_png(frames_dir / "lowres_wide" / f"{stem}.png", flat_rgb(i, size))
+        stem = f"{ARKIT_VIDEO_ID}_{arkit_stamp(i)}"
+        write_png(frames_dir / "lowres_wide" / f"{stem}.png", flat_rgb(i, size, textured))
         write_png(frames_dir / "lowres_depth" / f"{stem}.png", np.rint(depth_metres(i, size) * 1000).astype(np.uint16))
         write_png(frames_dir / "confidence" / f"{stem}.png", confidence_levels(size))
         pincam = frames_dir / "lowres_wide_intrinsics" / f"{stem}.pincam"
@@ -178,7 +190,8 @@ def write_arkitscenes(parent: Path, frames: int = 3, size: tuple[int, int] = (48
 
 # ------------------------------------------------------------------------------- scannet .sens
 def write_sens(root: Path, frames: int = 3, color_size: tuple[int, int] = (72, 96),
-               depth_size: tuple[int, int] = (48, 64), scene: str = "scene0000_00") -> Capture:
+               depth_size: tuple[int, int] = (48, 64), scene: str = "scene0000_00",
+               textured: bool = False) -> Capture:
     """``<scene>/<scene>.sens`` in SensReader version 4: JPEG colour, zlib uint16 mm depth."""
     import cv2
 
@@ -193,7 +206,7 @@ def write_sens(root: Path, frames: int = 3, color_size: tuple[int, int] = (72, 9
     header += struct.pack("<f", 1000.0) + struct.pack("<Q", frames)
     body = b""
     for i in range(frames):
-        ok, jpeg = cv2.imencode(".jpg", flat_rgb(i, color_size)[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+        ok, jpeg = cv2.imencode(".jpg", flat_rgb(i, color_size, textured)[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
         assert ok
         depth = np.rint(depth_metres(i, depth_size) * 1000).astype("<u2")
         packed = zlib.compress(depth.tobytes())
