@@ -145,6 +145,18 @@ def test_unpaired_and_truncated_files_are_problems_with_their_paths(tmp_path):
                                        "download it again")
 
 
+def test_stride_applies_to_the_folder_layout_too(tmp_path):
+    import dataset_fixtures
+
+    dataset_fixtures.write_rgbd_folder(tmp_path, count=10)
+    datamodule = RGBDFolderDataModule(tmp_path, stride=2, val_fraction=0.2)
+    names = []
+    for split in ("train", "val"):
+        source = datamodule.discover(split).source
+        names += [source.name(i) for i in range(len(source))]
+    assert sorted(names) == [f"frame_{n:04d}" for n in (0, 2, 4, 6, 8)]
+
+
 def test_verify_data_knows_every_layout_by_name(tmp_path):
     capture = F.write_redwood(tmp_path, frames=5)
     out = io.StringIO()

@@ -73,7 +73,8 @@ class StraySource(CaptureSource):
                                         f"{self.video.path} has {video_frames} frames"))
                 continue
             if confidence_dir.is_dir() and stem not in confidences:
-                problems.append(Problem(os.fspath(path), f"depth map has no confidence map {confidence_dir / stem}.png"))
+                problems.append(Problem(os.fspath(path),
+                                        f"depth map has no confidence map {confidence_dir / stem}.png"))
                 continue
             frames.append(_StrayFrame(stem, int(stem), path, confidences.get(stem)))
         frames.sort(key=lambda frame: frame.video_index)
