@@ -5,7 +5,7 @@ capture per layout into a temporary folder, in the real file formats and at the 
 resolutions (``tests/capture_fixtures.py``, textured colour):
 
 * ``tum``, ``redwood``: 640x480 colour PNG / JPEG and 16-bit depth PNG;
-* ``stray``: a 1920x1440 H.264 ``rgb.mp4`` (a keyframe every 30 frames) with 256x192 depth and
+* ``stray``: a 1920x1440 HEVC ``rgb.mp4`` (a keyframe every 30 frames) with 256x192 depth and
   confidence PNGs;
 * ``arkitscenes``: 256x192 colour, depth and confidence PNGs, one ``.pincam`` per frame;
 * ``scannet_sens``: one ``.sens`` file, 1296x968 JPEG colour and 640x480 zlib depth.

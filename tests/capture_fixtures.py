@@ -114,15 +114,15 @@ def write_redwood(root: Path, frames: int = 3, size: tuple[int, int] = (48, 64),
 
 # ---------------------------------------------------------------------------------------- stray
 def write_video(path: Path, images: list[np.ndarray], fps: int = 60, gop: int = 2) -> None:
-    """An H.264 mp4 with PyAV (a keyframe every ``gop`` frames, so reading must seek)."""
+    """An HEVC mp4 with PyAV, as Stray Scanner records (a keyframe every ``gop`` frames, so
+    reading must seek)."""
     import av
 
     with av.open(str(path), "w") as container:
-        stream = container.add_stream("libx264", rate=fps)
+        stream = container.add_stream("libx265", rate=fps)
         stream.height, stream.width = images[0].shape[:2]
         stream.pix_fmt = "yuv420p"
-        stream.codec_context.gop_size = gop
-        stream.options = {"crf": "10", "bf": "0"}
+        stream.options = {"crf": "10", "x265-params": f"keyint={gop}:min-keyint={gop}:bframes=0:log-level=error"}
         for image in images:
             for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")):
                 container.mux(packet)

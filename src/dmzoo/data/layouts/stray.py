@@ -2,7 +2,7 @@
 
 Layout::
 
-    rgb.mp4                 colour video (1920x1440 on current iPhones); frame i pairs with depth i
+    rgb.mp4                 HEVC colour video (1920x1440 on current iPhones); frame i pairs with depth i
     depth/<i:06d>.png       uint16 millimetres at 256x192, 0 = missing
     confidence/<i:06d>.png  uint8 ARKit confidence, 0 = low, 1 = medium, 2 = high (optional)
     camera_matrix.csv       3 lines of 3 comma-separated numbers: the 3x3 intrinsics of the
