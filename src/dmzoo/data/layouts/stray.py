@@ -22,9 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from dmzoo.data.base import Problem
-from dmzoo.data.io import DataError, read_depth_png, require_dir
+from dmzoo.data.io import DataError, check_sizes, read_depth_png, require_dir
 from dmzoo.data.layouts.base import MILLIMETRES, CaptureSource, NativeFrame, frames_by_stem, read_confidence_png
 from dmzoo.data.layouts.video import VideoFrames
+from dmzoo.data.registration import scale_intrinsics
 
 
 def read_camera_matrix_csv(path: Path) -> np.ndarray:
@@ -83,7 +84,14 @@ class StraySource(CaptureSource):
     def _read(self, entry: _StrayFrame) -> NativeFrame:
         depth = read_depth_png(entry.depth, MILLIMETRES)
         confidence = None if entry.confidence is None else read_confidence_png(entry.confidence)
-        return NativeFrame(rgb=self.video.frame(entry.video_index), depth=depth,
-                           rgb_file=f"{self.video.path} frame {entry.video_index}", depth_file=os.fspath(entry.depth),
-                           confidence=confidence, confidence_file=os.fspath(entry.confidence or ""),
-                           K_rgb=self.K_video)
+        rgb_file = f"{self.video.path} frame {entry.video_index}"
+        K_rgb = self.K_video
+        if self.grid == "depth":  # the decoder shrinks colour onto the depth grid itself
+            check_sizes(rgb_file, self.video.size, entry.depth, depth.shape, exact=False)
+            if K_rgb is not None:
+                K_rgb = scale_intrinsics(K_rgb, self.video.size, depth.shape)
+            rgb = self.video.frame(entry.video_index, size=depth.shape)
+        else:
+            rgb = self.video.frame(entry.video_index)
+        return NativeFrame(rgb=rgb, depth=depth, rgb_file=rgb_file, depth_file=os.fspath(entry.depth),
+                           confidence=confidence, confidence_file=os.fspath(entry.confidence or ""), K_rgb=K_rgb)

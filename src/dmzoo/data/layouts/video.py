@@ -76,8 +76,9 @@ class VideoFrames:
         start = stream.start_time or 0
         return int(round(float((pts - start) * stream.time_base * stream.average_rate)))
 
-    def frame(self, index: int) -> np.ndarray:
-        """Decode frame ``index`` (0-based) as RGB."""
+    def frame(self, index: int, size: tuple[int, int] | None = None) -> np.ndarray:
+        """Decode frame ``index`` (0-based) as RGB, area-resized to ``size`` = (H, W) when given
+        (FFmpeg's scaler converts and shrinks in one pass, cheaper than converting at full size)."""
         av = _import_av()
         stream = self._stream()
         if stream.average_rate is None:
@@ -98,6 +99,8 @@ class VideoFrames:
                 if position > index:
                     self._decoder = None
                     raise self._fail(f"has no frame {index} (the next one is {position})")
+                if size is not None:
+                    frame = frame.reformat(width=size[1], height=size[0], interpolation="AREA")
                 return frame.to_ndarray(format="rgb24")
         except av.FFmpegError as error:
             self._decoder = None
