@@ -121,12 +121,12 @@ class RGBDFolderDataModule(DepthDataModule):
                  layout_options: dict[str, Any] | None = None, **kwargs: Any) -> None:
         root_path = require_dir(root, f"{self.dataset_name} root",
                                 "pass the folder holding rgb/ and depth/")
-        self.capture = None if layout == "folder" else open_capture(
-            layout, root_path, stride=stride, confidence_threshold=confidence_threshold, grid=grid,
-            image_size=image_size, **(layout_options or {}))
         if int(stride) < 1:
             raise ValueError(f"stride must be >= 1 (keep every stride-th frame), got {stride}")
         self.stride = int(stride)
+        self.capture = None if layout == "folder" else open_capture(
+            layout, root_path, stride=stride, confidence_threshold=confidence_threshold, grid=grid,
+            image_size=image_size, **(layout_options or {}))
         self.has_gt = self.capture is None and (root_path / "gt").is_dir()
         super().__init__(root, input_mode=input_mode or ("sensor" if self.has_gt else "emulate_from_sensor"),
                          **kwargs)
