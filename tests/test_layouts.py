@@ -33,6 +33,19 @@ def test_each_layout_reads_probe_metres_intrinsics_and_pairs(tmp_path, layout):
         np.testing.assert_allclose(frame.intrinsics, capture.K_depth, rtol=1e-6)
 
 
+@pytest.mark.parametrize("layout", sorted(F.WRITERS))
+def test_every_layout_serves_the_no_ground_truth_training_of_the_fine_tune_config(tmp_path, layout):
+    capture = write(layout, tmp_path, frames=3)
+    datamodule = RGBDFolderDataModule(capture.root, layout=layout, emulator="felzenszwalb", batch_size=2,
+                                      val_fraction=0.34)
+    assert datamodule.input_mode == "emulate_from_sensor"
+    batch = next(iter(datamodule.train_dataloader()))
+    assert batch["rgb"].shape == (2, 3, 48, 64) and batch["gt"].shape == (2, 1, 48, 64)
+    emulated, target = batch["depth"], batch["gt"]
+    assert bool(((emulated == 0) | (emulated == target)).all())  # holes punched into the sensor depth
+    assert 0 < int((emulated > 0).sum()) < int((target > 0).sum())
+
+
 def test_tum_pairs_like_associate_py_and_skips_the_unpaired_depth(tmp_path):
     assert associate([1.0, 1.03], [1.015, 1.02, 1.06]) == [(1.0, 1.015), (1.03, 1.02)]
     capture = F.write_tum(tmp_path, frames=2)
