@@ -1,6 +1,7 @@
 """Depth completion on a user's own images: one frame in numpy, or a whole folder to files.
 
-Files written by :func:`predict_folder` for a frame ``<stem>`` (``out/<stem>...``):
+Files written by :func:`predict_folder` (and :func:`predict_capture`, for a recorder's capture
+layout, with the frame's name as ``<stem>``) for a frame ``<stem>`` (``out/<stem>...``):
 
 ``<stem>_depth.png``  completed depth, 16-bit single-channel PNG, ``value = round(metres * png_scale)``
                       with ``png_scale`` 1000 by default (millimetres; 0 = none, max 65.535 m).
