@@ -90,7 +90,7 @@ def forward_rate(size: tuple[int, int], runs: int, device: torch.device) -> floa
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=40, help="frames per synthetic capture")
+    parser.add_argument("--frames", type=int, default=30, help="frames per synthetic capture")
     parser.add_argument("--model-runs", type=int, default=3, help="timed forward passes per frame size")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     args = parser.parse_args(argv)

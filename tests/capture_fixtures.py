@@ -122,7 +122,8 @@ def write_video(path: Path, images: list[np.ndarray], fps: int = 60, gop: int = 
         stream = container.add_stream("libx265", rate=fps)
         stream.height, stream.width = images[0].shape[:2]
         stream.pix_fmt = "yuv420p"
-        stream.options = {"crf": "10", "x265-params": f"keyint={gop}:min-keyint={gop}:bframes=0:log-level=error"}
+        stream.options = {"crf": "10", "preset": "ultrafast",
+                          "x265-params": f"keyint={gop}:min-keyint={gop}:bframes=0:log-level=error"}
         for image in images:
             for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")):
                 container.mux(packet)
