@@ -64,6 +64,12 @@ def test_tum_intrinsics_from_a_camera_name_or_a_file(tmp_path):
     np.testing.assert_allclose(K, F.pinhole(525.0, 525.0, 319.5, 239.5))
 
 
+def test_arkitscenes_takes_the_video_folder_or_its_frames_folder(tmp_path):
+    capture = F.write_arkitscenes(tmp_path, frames=2)
+    inner = open_capture("arkitscenes", capture.root / f"{F.ARKIT_VIDEO_ID}_frames")
+    assert [inner.name(i) for i in range(len(inner))] == capture.names
+
+
 def test_stride_and_seeking_read_the_right_video_frames(tmp_path):
     capture = F.write_stray(tmp_path, frames=6)
     strided = open_capture("stray", capture.root, stride=2)
