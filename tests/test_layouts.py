@@ -48,6 +48,7 @@ def test_every_layout_serves_the_no_ground_truth_training_of_the_fine_tune_confi
 
 def test_tum_pairs_like_associate_py_and_skips_the_unpaired_depth(tmp_path):
     assert associate([1.0, 1.03], [1.015, 1.02, 1.06]) == [(1.0, 1.015), (1.03, 1.02)]
+    assert associate([1.0, 1.03], [1.115, 1.12], offset=-0.1) == [(1.0, 1.115), (1.03, 1.12)]
     capture = F.write_tum(tmp_path, frames=2)
     source = open_capture("tum", capture.root)
     assert len(source) == 2  # depth.txt's extra stamp 0.5 s later has no colour partner

@@ -26,6 +26,7 @@ from dmzoo.data.base import (DepthDataModule, Discovery, FrameListSource, Proble
 from dmzoo.data.io import (DataError, check_sizes, read_depth_array, read_rgb, require_dir, resize_depth,
                            resize_rgb)
 from dmzoo.data.layouts import open_capture, split_capture
+from dmzoo.data.layouts.base import Grid
 
 RGB_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEPTH_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
@@ -117,7 +118,7 @@ class RGBDFolderDataModule(DepthDataModule):
     def __init__(self, root: str | os.PathLike, *, depth_scale: float = 1000.0, gt_scale: float | None = None,
                  image_size: tuple[int, int] | None = None, resize_rgb_to_depth: bool = False,
                  val_fraction: float = 0.1, input_mode: str | None = None, layout: str = "folder",
-                 stride: int = 1, confidence_threshold: int | None = None, grid: str = "depth",
+                 stride: int = 1, confidence_threshold: int | None = None, grid: Grid = "depth",
                  layout_options: dict[str, Any] | None = None, **kwargs: Any) -> None:
         root_path = require_dir(root, f"{self.dataset_name} root",
                                 "pass the folder holding rgb/ and depth/")

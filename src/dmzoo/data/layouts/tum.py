@@ -60,11 +60,13 @@ def associate(first: list[float], second: list[float], offset: float = 0.0,
 
     Candidates are found with a sorted search rather than all pairs, so long captures pair fast.
     """
-    shifted = np.sort(np.asarray(second, dtype=np.float64)) + offset
-    candidates = []
-    for a in first:
-        low, high = np.searchsorted(shifted, [a - max_difference, a + max_difference])
-        candidates += [(abs(a - b), a, b - offset) for b in shifted[low:high] if abs(a - b) < max_difference]
+    ordered = np.sort(np.asarray(second, dtype=np.float64))
+    shifted = ordered + offset
+    stamps = np.asarray(first, dtype=np.float64)
+    lows = np.searchsorted(shifted, stamps - max_difference)
+    highs = np.searchsorted(shifted, stamps + max_difference)
+    candidates = [(abs(a - shifted[j]), a, float(ordered[j])) for a, low, high in zip(first, lows, highs)
+                  for j in range(low, high) if abs(a - shifted[j]) < max_difference]
     candidates.sort()
     used_first: set[float] = set()
     used_second: set[float] = set()
