@@ -4,6 +4,8 @@
 #   dmzoo fit --config recipes/configs/folder_finetune.yaml --data.init_args.root my_frames \
 #             --model.init_args.pretrained false --ckpt_path <trained.ckpt>
 # (--ckpt_path also restores the optimizer and epoch: raise max_epochs above the checkpoint's.)
+# A recorder's capture folder works the same way with --data.init_args.layout tum, redwood, stray,
+# arkitscenes or scannet_sens (see dmzoo.data.layouts); add --data.init_args.stride 5 for long ones.
 seed_everything: 0
 trainer:
   max_epochs: 20
