@@ -3,16 +3,25 @@
 Every file a user hands to dmzoo (a Lightning checkpoint, the authors' release files, encoder
 weights) is read through :func:`read_checkpoint`. It never unpickles arbitrary objects, so a
 crafted file cannot run code, and each way a file can be unusable gets one clear message.
+Lightning checkpoints go through :func:`read_lightning_checkpoint`, which also refuses one that
+names a class outside dmzoo. :class:`SafeCheckpointIO` writes checkpoints atomically (a kill
+never leaves a truncated file) and :func:`newest_intact_checkpoint` picks what a resume starts from.
 """
 from __future__ import annotations
 
+import contextlib
+import os
 import pickle
 import re
+import tempfile
+import warnings
 import zipfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import torch
+from lightning.fabric.plugins import TorchCheckpointIO
 
 
 class CheckpointError(ValueError):
@@ -53,8 +62,122 @@ def read_checkpoint(path: str | Path, what: str = "checkpoint") -> Any:
             f"tensor or plain container, and dmzoo reads checkpoints weights-only so that no file "
             f"can run code. If you trust the file, load it with torch.load(weights_only=False) "
             f"yourself and re-save its state_dict.") from error
-    except (EOFError, zipfile.BadZipFile, RuntimeError, OSError) as error:
+    except (EOFError, zipfile.BadZipFile, RuntimeError, OSError, KeyError, IndexError, ValueError) as error:
         raise CheckpointError(
             f"{what} {str(path)!r} is not a readable torch file ({type(error).__name__}); it is "
             f"truncated, corrupt or of another format: re-download it or use an earlier "
             f"checkpoint") from error
+
+
+#: The package whose classes a checkpoint may name (``hyper_parameters["_class_path"]``).
+TRUSTED_CLASS_PREFIX = "dmzoo."
+
+
+def read_lightning_checkpoint(path: str | Path) -> dict[str, Any]:
+    """:func:`read_checkpoint`, then check that the file is a Lightning checkpoint of a dmzoo class.
+
+    Raises:
+        CheckpointError: as :func:`read_checkpoint`; or the file holds no Lightning checkpoint
+            (no ``state_dict`` / ``pytorch-lightning_version``); or its ``_class_path`` names a
+            class outside dmzoo, which the command line would import.
+    """
+    checkpoint = read_checkpoint(path)
+    if not isinstance(checkpoint, Mapping) or "state_dict" not in checkpoint \
+            or "pytorch-lightning_version" not in checkpoint:
+        found = ", ".join(map(repr, list(checkpoint)[:5])) if isinstance(checkpoint, Mapping) else \
+            type(checkpoint).__name__
+        raise CheckpointError(f"checkpoint {str(path)!r} is a torch file but not a Lightning checkpoint "
+                              f"(found {found or 'an empty dict'}, expected 'state_dict' and "
+                              f"'pytorch-lightning_version'); pass a .ckpt written by `dmzoo fit` or "
+                              f"Trainer.save_checkpoint (a bare state dict loads with model.load_state_dict)")
+    class_path = (checkpoint.get("hyper_parameters") or {}).get("_class_path")
+    if class_path is not None and not (isinstance(class_path, str) and class_path.startswith(TRUSTED_CLASS_PREFIX)):
+        raise CheckpointError(f"checkpoint {str(path)!r} names the class {class_path!r}, which is not one of "
+                              f"dmzoo's; dmzoo imports only {TRUSTED_CLASS_PREFIX}* classes named by a file. "
+                              f"Use a checkpoint of dmzoo.module.DepthCompletionModule")
+    return dict(checkpoint)
+
+
+def write_atomically(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Path:
+    """Call ``write(handle)`` on a temporary file beside ``path``, fsync it, then rename it to ``path``.
+
+    The temporary file is in the destination folder, so the rename is atomic (a copy between
+    file systems is not): ``path`` is either the old file or the complete new one, never a
+    truncated one. On any error the temporary file is removed and ``path`` is left as it was.
+    """
+    path = Path(path)
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    try:
+        with os.fdopen(descriptor, "wb") as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+    with contextlib.suppress(OSError):  # make the rename durable; not every file system allows it
+        folder = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(folder)
+        finally:
+            os.close(folder)
+    return path
+
+
+class SafeCheckpointIO(TorchCheckpointIO):
+    """Lightning checkpoint I/O that writes atomically in the destination folder and reads weights-only.
+
+    dmzoo's Trainers (``dmzoo fit``, the recipes, the demo) use it: a kill during a save leaves
+    the previous checkpoint intact, and ``Trainer.fit(ckpt_path=...)`` reads through
+    :func:`read_lightning_checkpoint`.
+    """
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path: str | os.PathLike,
+                        storage_options: Any | None = None) -> None:
+        if storage_options is not None:
+            raise TypeError(f"{type(self).__name__}.save_checkpoint takes no storage_options, got {storage_options!r}")
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        write_atomically(path, lambda handle: torch.save(checkpoint, handle))
+
+    def load_checkpoint(self, path: str | os.PathLike, map_location: Any = None,
+                        weights_only: bool | None = None) -> dict[str, Any]:
+        return read_lightning_checkpoint(path)
+
+
+def newest_intact_checkpoint(folder: str | Path) -> Path | None:
+    """The checkpoint in ``folder`` that a resume should start from, or None if there is none.
+
+    Every ``*.ckpt`` is read (weights-only); the one furthest in training (``global_step``, then
+    ``epoch``) wins, ``last.ckpt`` on a tie. When that is not ``last.ckpt`` (it is unreadable, or
+    older than an epoch checkpoint, after a kill between the two saves) a warning names both.
+
+    Raises:
+        CheckpointError: checkpoints exist but none is readable; the message gives each reason.
+    """
+    folder = Path(folder)
+    files = sorted(folder.glob("*.ckpt")) if folder.is_dir() else []
+    if not files:
+        return None
+    progress: dict[Path, tuple[int, int, bool]] = {}
+    reasons: dict[Path, str] = {}
+    for path in files:
+        try:
+            checkpoint = read_lightning_checkpoint(path)
+        except CheckpointError as error:
+            reasons[path] = str(error)
+            continue
+        progress[path] = (int(checkpoint.get("global_step", 0)), int(checkpoint.get("epoch", 0)),
+                          path.name == "last.ckpt")
+    if not progress:
+        raise CheckpointError(f"no readable checkpoint in {str(folder)!r} to resume from:\n  "
+                              + "\n  ".join(reasons.values()) + "\nstart a new run or restore a backup")
+    chosen = max(progress, key=progress.__getitem__)
+    last = folder / "last.ckpt"
+    if last.exists() and chosen != last:
+        why = (f"is unreadable ({reasons[last]})" if last in reasons else
+               f"is older (step {progress[last][0]}) than {chosen.name} (step {progress[chosen][0]})")
+        warnings.warn(f"{last} {why}; resuming from {chosen} instead", stacklevel=2)
+    return chosen

@@ -3,7 +3,7 @@
 Training and evaluation (LightningCLI; see ``recipes/configs/`` for one config per paper setting)::
 
     dmzoo fit      --config recipes/configs/matterport_dm_lrn_b4.yaml [--trainer.precision bf16-mixed]
-    dmzoo fit      --config ... --ckpt_path last        # resume an interrupted fit
+    dmzoo fit      --config ... --ckpt_path last        # resume from the newest intact checkpoint
     dmzoo validate|test|predict --config ... --ckpt_path <file.ckpt>
     dmzoo fit      --config ... --print_config          # the resolved config, then exit
 
@@ -12,7 +12,11 @@ The model is ``DepthCompletionModule`` (or a subclass) chosen by ``class_path``;
 DataModule is any ``LightningDataModule`` by ``class_path`` (the dmzoo ones are listed when a
 name is wrong). The resolved config is written beside the logs (``config.yaml`` in the log
 folder) and checkpoints go to ``<trainer.default_root_dir>/checkpoints`` with ``last.ckpt``
-saved every epoch, which is what ``--ckpt_path last`` resumes from.
+saved every epoch, which is what ``--ckpt_path last`` resumes from. Checkpoints are written
+atomically, and ``last`` means the newest readable checkpoint of that folder: if ``last.ckpt`` is
+truncated or older than an epoch checkpoint, a warning names both files. A ``--ckpt_path`` file is
+read weights-only; it must be a checkpoint of a dmzoo class, and model settings given on the
+command line or in a config must agree with it. Errors are printed as one line, exit status 2.
 
 Other subcommands::
 
@@ -28,15 +32,19 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 import lightning as L
+import yaml
+from lightning.fabric.plugins import CheckpointIO
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
+from dmzoo.checkpoint_io import CheckpointError, SafeCheckpointIO, newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.module import DepthCompletionModule
 
 __all__ = ["DATAMODULES", "DmzooArgumentParser", "DmzooCLI", "export_main", "main", "predict_folder_main"]
@@ -51,12 +59,19 @@ DATAMODULES: dict[str, str] = {
     "folder": "dmzoo.data.folder.RGBDFolderDataModule",
 }
 EXTRA_SUBCOMMANDS = ("verify-data", "export")
+#: ``ckpt_path`` values that Lightning resolves itself rather than naming a file.
+SPECIAL_CKPT_PATHS = ("best", "hpc", "registry")
+#: Module settings that may differ from a checkpoint's: they do not change what the weights mean.
+RUNTIME_SETTINGS = frozenset({"pretrained", "compile_model", "channels_last"})
 
 
 class DmzooArgumentParser(LightningArgumentParser):
     """LightningCLI's parser, whose errors about the DataModule list the dmzoo DataModules."""
 
     def error(self, message: str, ex: Exception | None = None) -> NoReturn:
+        cause = _innermost(ex)
+        if cause is not None and cause is not ex and isinstance(cause, (ValueError, OSError)):
+            message = f"{cause} (while parsing: {message.splitlines()[0]})"
         if 'key "data"' in message:
             choices = "\n".join(f"  {path}   ({name})" for name, path in DATAMODULES.items())
             message = (f"{message}\nvalid DataModule class_path choices (or any LightningDataModule "
@@ -88,6 +103,85 @@ class DmzooCLI(LightningCLI):
         parser.add_lightning_class_args(ModelCheckpoint, "checkpoint")
         parser.set_defaults({"checkpoint.save_last": True})
         parser.link_arguments("trainer.default_root_dir", "checkpoint.dirpath", compute_fn=_checkpoint_dir)
+
+    def parse_arguments(self, parser: LightningArgumentParser, args: Any) -> None:
+        self._command_line = [] if isinstance(args, Mapping) else list(sys.argv[1:] if args is None else args)
+        super().parse_arguments(parser, args)
+
+    def _instantiate_trainer(self, config: dict[str, Any], callbacks: list[L.Callback]) -> L.Trainer:
+        """The Trainer, with :class:`~dmzoo.checkpoint_io.SafeCheckpointIO` unless a config names a CheckpointIO."""
+        plugins = config.get("plugins") or []
+        plugins = list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
+        if not any(isinstance(plugin, CheckpointIO) for plugin in plugins):
+            config["plugins"] = [*plugins, SafeCheckpointIO()]
+        return super()._instantiate_trainer(config, callbacks)
+
+    def _parse_ckpt_path(self) -> None:
+        """Resolve ``--ckpt_path last``, read the checkpoint safely, and take its model settings.
+
+        Lightning's own version imports whatever class the checkpoint names and lets the
+        checkpoint silently override the command line; here the class must be dmzoo's and a
+        setting given explicitly must agree with the checkpoint.
+        """
+        subcommand = self.config.get("subcommand")
+        if not subcommand:
+            return
+        settings = self.config[subcommand]
+        ckpt_path = settings.get("ckpt_path")
+        if ckpt_path == "last":
+            found = newest_intact_checkpoint(_checkpoint_dir(settings.trainer.default_root_dir))
+            if found is None:
+                return  # Lightning warns that there is nothing to resume and starts afresh
+            ckpt_path = settings.ckpt_path = os.fspath(found)
+        if not ckpt_path or ckpt_path in SPECIAL_CKPT_PATHS or str(ckpt_path).startswith("registry:"):
+            return
+        hparams = dict(read_lightning_checkpoint(ckpt_path).get("hyper_parameters") or {})
+        hparams.pop("_instantiator", None)
+        if not hparams:
+            return
+        self._check_agreement(ckpt_path, hparams, settings.model)
+        if "_class_path" in hparams:
+            hparams = {"class_path": hparams.pop("_class_path"), "dict_kwargs": hparams}
+        self.config = self.parser.parse_object({subcommand: {"model": hparams}}, self.config)
+
+    def _check_agreement(self, ckpt_path: str, saved: Mapping[str, Any], model: Any) -> None:
+        """Raise when a model setting given on the command line or in a config differs from the checkpoint's."""
+        given = getattr(model, "init_args", None) or {}
+        conflicts = [f"{key}={_plain(given[key])!r} (checkpoint: {_plain(saved[key])!r})"
+                     for key in sorted(self._explicit_model_settings() - RUNTIME_SETTINGS)
+                     if key in saved and key in given and _plain(given[key]) != _plain(saved[key])]
+        if conflicts:
+            raise CheckpointError(f"checkpoint {ckpt_path!r} disagrees with the model settings given: "
+                                  f"{'; '.join(conflicts)}. The checkpoint's values would be used; drop "
+                                  f"these settings, or pass a checkpoint trained with them")
+
+    def _explicit_model_settings(self) -> set[str]:
+        """Names of the model's init arguments set by ``--model.*`` options or a ``--config`` file."""
+        names = {match.group(1) for arg in self._command_line
+                 if (match := re.match(r"--model\.(?:init_args\.)?(\w+)", arg))}
+        for config_file in self.config[self.config.subcommand].get("config") or []:
+            model = (yaml.safe_load(Path(str(config_file)).read_text()) or {}).get("model")
+            if isinstance(model, Mapping):
+                names |= set(model.get("init_args") or {}) | set(model)
+        return names - {"class_path", "init_args", "dict_kwargs"}
+
+
+def _plain(value: Any) -> Any:
+    """A setting in comparable form: tuples as lists, namespaces and mappings as dicts."""
+    if hasattr(value, "as_dict"):
+        value = value.as_dict()
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _innermost(error: BaseException | None) -> BaseException | None:
+    """The first exception of the chain of causes (what the user has to fix)."""
+    while error is not None and (error.__cause__ or error.__context__) is not None:
+        error = error.__cause__ or error.__context__
+    return error
 
 
 # ------------------------------------------------------------------------------------- export
@@ -165,7 +259,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return export_main(args[1:])
     if args and args[0] == "predict" and any(a == "--input" or a.startswith("--input=") for a in args[1:]):
         return predict_folder_main(args[1:])
-    DmzooCLI(args=None if argv is None else args)
+    try:
+        DmzooCLI(args=None if argv is None else args)
+    except Exception as error:
+        cause = _innermost(error)
+        if not isinstance(cause, (ValueError, OSError)):
+            raise
+        command = f"dmzoo {args[0]}" if args and not args[0].startswith("-") else "dmzoo"
+        print(f"{command}: error: {cause}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -9,6 +9,7 @@ from typing import Any
 import lightning as L
 import torch
 
+from dmzoo.checkpoint_io import read_lightning_checkpoint
 from dmzoo.losses import align_median_log_depth, build_loss, list_losses
 from dmzoo.metrics import build_metrics
 from dmzoo.models import create_model, list_models
@@ -93,6 +94,9 @@ class DepthCompletionModule(L.LightningModule):
                  metrics: str | None = None, channels_last: bool = False,
                  compile_model: bool | Mapping[str, Any] = False) -> None:
         super().__init__()
+        if not lr > 0 or not all(0.0 <= beta < 1.0 for beta in betas) or not weight_decay >= 0:
+            raise ValueError(f"Adam needs lr > 0, betas in [0, 1) and weight_decay >= 0, got lr={lr}, "
+                             f"betas={tuple(betas)}, weight_decay={weight_decay}; the paper uses lr 1e-4")
         self.save_hyperparameters()
         self.model = create_model(model, pretrained=pretrained, **dict(model_kwargs or {}))
         if channels_last:
@@ -112,12 +116,18 @@ class DepthCompletionModule(L.LightningModule):
 
     @classmethod
     def load_from_checkpoint(cls, checkpoint_path: str | Path, **kwargs: Any) -> DepthCompletionModule:
-        """Rebuild the module from a checkpoint; encoder weights are not fetched again."""
+        """Rebuild the module from a checkpoint; encoder weights are not fetched again.
+
+        The file is always read weights-only (a ``weights_only`` argument is ignored), so a
+        crafted checkpoint cannot run code; an unusable file raises
+        :class:`~dmzoo.checkpoint_io.CheckpointError` naming it.
+        """
         kwargs.setdefault("pretrained", False)
+        kwargs.pop("weights_only", None)
+        saved = read_lightning_checkpoint(checkpoint_path)
         if "model" in kwargs:  # Lightning merges kwargs into the saved hparams: compare first
-            saved = torch.load(checkpoint_path, map_location="cpu", weights_only=False, mmap=True)
             cls._check_checkpoint_model(saved, kwargs["model"])
-        return super().load_from_checkpoint(checkpoint_path, **kwargs)
+        return super().load_from_checkpoint(checkpoint_path, weights_only=True, **kwargs)
 
     @staticmethod
     def _check_checkpoint_model(checkpoint: Mapping[str, Any], model: str) -> None:

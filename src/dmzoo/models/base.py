@@ -1,6 +1,8 @@
 """The shared front of every dmzoo model: input checks and input normalisation."""
 from __future__ import annotations
 
+import warnings
+
 import torch
 from torch import nn
 
@@ -12,6 +14,8 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 #: Matterport3D raw-depth statistics in metres, from the authors' code (DESIGN.md section 1).
 MATTERPORT_DEPTH_MEAN = 2.1489
 MATTERPORT_DEPTH_STD = 1.4279
+#: Float RGB beyond [1 - this, this] draws a warning: it is probably 0-255 rather than [0, 1].
+RGB_WARN_MAX = 1.5
 
 
 class DepthCompletionModel(nn.Module):
@@ -21,6 +25,11 @@ class DepthCompletionModel(nn.Module):
     (N x 3 x H x W) and raw sensor depth in metres (N x 1 x H x W, 0 = missing) and returns log
     depth (natural log of metres), N x 1 x H x W. The mask of valid sensor pixels is
     ``depth > 0`` unless given.
+
+    Input dtypes: uint8 RGB (what ``torchvision.io.read_image`` returns) is divided by 255;
+    float64 and half inputs are computed in the model's dtype (float32 unless the model was
+    converted). Integer depth, other integer RGB and NaN in RGB or the mask are refused, and
+    float RGB far outside [0, 1] (0-255 values) gives a warning.
 
     Args:
         rgb_mean, rgb_std: per-channel statistics applied to RGB in [0, 1].
@@ -56,10 +65,34 @@ class DepthCompletionModel(nn.Module):
                              "interpolation to the RGB size first")
         if mask is not None and mask.shape != depth.shape:
             raise ValueError(f"mask must have the depth's shape {tuple(depth.shape)}, got {tuple(mask.shape)}")
+        if not depth.is_floating_point():
+            raise ValueError(f"depth must be float metres, got {depth.dtype}; integer depth is in sensor "
+                             "units: divide by the units per metre first, e.g. depth.float() / 1000 for "
+                             "millimetres")
+        if rgb.dtype != torch.uint8 and not rgb.is_floating_point():
+            raise ValueError(f"rgb must be float in [0, 1] or uint8 in [0, 255], got {rgb.dtype}; "
+                             "convert with rgb.float() / rgb_max")
         if not torch.isfinite(depth).all():
             bad = int((~torch.isfinite(depth)).sum())
             raise ValueError(f"depth has {bad} non-finite values (NaN or inf); mark missing "
                              "readings with 0 instead, e.g. torch.nan_to_num(depth, nan=0.0, posinf=0.0)")
+        for name, values in (("rgb", rgb), ("mask", mask)):
+            if values is not None and values.is_floating_point() and not torch.isfinite(values).all():
+                bad = int((~torch.isfinite(values)).sum())
+                raise ValueError(f"{name} has {bad} non-finite values (NaN or inf); replace them, e.g. "
+                                 f"torch.nan_to_num({name}, nan=0.0)")
+        if rgb.is_floating_point() and rgb.numel() and (rgb.amax() > RGB_WARN_MAX or rgb.amin() < 1.0 - RGB_WARN_MAX):
+            warnings.warn(f"rgb spans [{float(rgb.amin()):.4g}, {float(rgb.amax()):.4g}] but the model expects "
+                          "RGB in [0, 1]; divide 0-255 values by 255 (or pass uint8)", stacklevel=3)
+
+    def _as_model_dtype(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """RGB in [0, 1], depth and the mask (``depth > 0`` if None) in the model's float dtype."""
+        dtype = self.rgb_mean.dtype
+        rgb = rgb.to(dtype) / 255.0 if rgb.dtype == torch.uint8 else rgb.to(dtype)
+        depth = depth.to(dtype)
+        mask = (depth > 0).to(dtype) if mask is None else mask.to(dtype)
+        return rgb, depth, mask
 
     def normalize(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor
                   ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -72,8 +105,9 @@ class DepthCompletionModel(nn.Module):
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor,
                 mask: torch.Tensor | None = None) -> torch.Tensor:
         """Return log depth (N x 1 x H x W) from RGB in [0, 1] and sensor depth in metres."""
-        self.check_inputs(rgb, depth, mask)
-        mask = (depth > 0).to(depth.dtype) if mask is None else mask.to(depth.dtype)
+        if not (torch.jit.is_scripting() or torch.jit.is_tracing() or torch.compiler.is_compiling()):
+            self.check_inputs(rgb, depth, mask)
+        rgb, depth, mask = self._as_model_dtype(rgb, depth, mask)
         rgb_n, depth_n = self.normalize(rgb, depth, mask)
         return self.forward_normalized(rgb_n, depth_n, mask)
 
