@@ -74,8 +74,9 @@ def test_missing_split_file_and_missing_root(tmp_path):
 def test_wrong_depth_scale_is_flagged_and_options_reach_the_datamodule(tmp_path):
     F.write_rgbd_folder(tmp_path, 5)
     status, text = run(["folder", str(tmp_path), "-o", "depth_scale=1", "-o", "val_fraction=0.4"])
-    assert status == 0  # readable, but the millimetres-as-metres mistake is called out
-    assert "warning: train: typical sensor depth is" in text and "check the depth scale" in text
+    assert status == 1  # readable, but millimetres read as metres would train on kilometres
+    assert "warning: train: typical sensor depth is" in text and "depth scale (units per metre) is probably wrong" in text
+    assert "NOT USABLE" in text
     assert _row(text, "train")[:2] == ["train", "3"] and _row(text, "val")[:2] == ["val", "2"]
     status, text = run(["folder", str(tmp_path)])
     assert status == 0 and "warning" not in text

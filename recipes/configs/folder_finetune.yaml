@@ -27,7 +27,7 @@ data:
   class_path: dmzoo.data.folder.RGBDFolderDataModule
   init_args:
     root: my_frames
-    depth_scale: 1000.0
+    # depth_scale: 1000.0   # default: integer files in millimetres, float .tif/.npy in metres
     emulator: felzenszwalb
     batch_size: 4
     num_workers: 4

@@ -197,13 +197,13 @@ def export_main(argv: Sequence[str]) -> int:
     parser.add_argument("--width", type=int, default=320, help="example width the export traces (pixels)")
     parser.add_argument("--output-kind", choices=("depth", "log_depth"), default="depth",
                         help="graph output: depth in metres, or log depth")
-    parser.add_argument("--opset", type=int, default=18, help="ONNX opset version")
+    parser.add_argument("--opset", type=int, default=18, help="ONNX opset version (18 or later)")
     args = parser.parse_args(list(argv))
     output = args.output or os.fspath(Path(args.checkpoint).with_suffix(".onnx" if args.format == "onnx" else ".pt"))
     try:
         path = export_model(args.checkpoint, output, args.format, (args.height, args.width), args.output_kind,
                             opset=args.opset)
-    except ValueError as error:
+    except (ValueError, OSError) as error:
         print(f"dmzoo export: error: {error}", file=sys.stderr)
         return 2
     print(f"wrote {path}")
@@ -214,6 +214,7 @@ def export_main(argv: Sequence[str]) -> int:
 def predict_folder_main(argv: Sequence[str]) -> int:
     """``dmzoo predict --input``: complete a folder of frames; 0 = all written, 1 = some missing or
     unreadable (the rest written), 2 = bad arguments."""
+    from dmzoo.data.io import PLAUSIBLE_DEPTH_M
     from dmzoo.inference import load_module, predict_folder
 
     parser = argparse.ArgumentParser(prog="dmzoo predict", description="Complete the depth of a folder "
@@ -221,8 +222,9 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     parser.add_argument("--checkpoint", required=True, help="the .ckpt file of a DepthCompletionModule")
     parser.add_argument("--input", required=True, help="folder holding rgb/ and depth/")
     parser.add_argument("--output", required=True, help="folder for <stem>_depth.png, _color.png, .ply")
-    parser.add_argument("--depth-scale", type=float, default=1000.0,
-                        help="input depth units per metre (1000 = millimetre PNGs)")
+    parser.add_argument("--depth-scale", type=float, default=None,
+                        help="input depth units per metre (default: 1000 = millimetres for integer files, "
+                             "metres for float .tif/.npy)")
     parser.add_argument("--png-scale", type=float, default=1000.0,
                         help="output 16-bit PNG units per metre (1000 = millimetres)")
     parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
@@ -230,13 +232,17 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     parser.add_argument("--device", default=None, help="e.g. cpu or cuda (default: cpu)")
     parser.add_argument("--align-median", action=argparse.BooleanOptionalAction, default=None,
                         help="median-align to the sensor (default: the checkpoint's setting)")
+    parser.add_argument("--depth-range", type=float, nargs=2, metavar=("LOW", "HIGH"), default=PLAUSIBLE_DEPTH_M,
+                        help="metres the median input depth of a frame must lie in (default: %(default)s)")
+    parser.add_argument("--no-depth-range", dest="depth_range", action="store_const", const=None,
+                        help="do not check the input depth units")
     args = parser.parse_args(list(argv))
     try:
         module = load_module(args.checkpoint)
         report = predict_folder(module, args.input, args.output, depth_scale=args.depth_scale,
                                 png_scale=args.png_scale, intrinsics=args.intrinsics, device=args.device,
-                                align_median=args.align_median)
-    except ValueError as error:
+                                align_median=args.align_median, depth_range=args.depth_range)
+    except (ValueError, OSError) as error:
         print(f"dmzoo predict: error: {error}", file=sys.stderr)
         return 2
     for line in report.missing:

@@ -18,6 +18,7 @@ import torch
 import yaml
 
 from dmzoo.baselines import nearest_fill
+from dmzoo.checkpoint_io import SafeCheckpointIO
 from dmzoo.data.sample import MotorcycleDataModule
 from dmzoo.metrics import build_metrics
 from dmzoo.module import DepthCompletionModule
@@ -116,7 +117,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
                                                      monitor="val/rmse", mode="min", save_last=True)
     trainer = L.Trainer(max_epochs=args.max_epochs,
                         max_time=datetime.timedelta(seconds=int(args.minutes * 60)),
-                        accelerator="cpu", devices=1, callbacks=[checkpoint],
+                        accelerator="cpu", devices=1, callbacks=[checkpoint], plugins=[SafeCheckpointIO()],
                         logger=L.pytorch.loggers.CSVLogger(args.out, name="logs"),
                         check_val_every_n_epoch=5, log_every_n_steps=4, num_sanity_val_steps=0,
                         deterministic=False)

@@ -22,6 +22,8 @@ from dmzoo.models.base import DepthCompletionModel
 __all__ = ["ExportableDepthModel", "export_model", "export_onnx", "export_torchscript", "load_for_export"]
 
 ExportFormat = Literal["onnx", "torchscript"]
+#: The oldest ONNX opset the TorchDynamo exporter writes; it silently writes 18 when asked for less.
+MIN_OPSET = 18
 FORMATS: tuple[str, ...] = ("onnx", "torchscript")
 #: ONNX output name per ``output`` choice (an input is already called ``depth``).
 OUTPUT_NAMES = {"depth": "completed_depth", "log_depth": "log_depth"}
@@ -112,6 +114,10 @@ def export_onnx(model: ExportableDepthModel, path: str | os.PathLike, example_si
         import onnx
     except ImportError as error:
         raise ImportError("ONNX export needs onnx and onnxscript: pip install 'dmzoo[onnx]'") from error
+    newest = onnx.defs.onnx_opset_version()
+    if not MIN_OPSET <= opset <= newest:
+        raise ValueError(f"ONNX opset {opset} is not supported: dmzoo exports opsets {MIN_OPSET} to {newest} "
+                         f"(the installed onnx); pass --opset {MIN_OPSET} or later")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     rgb, depth = _example_inputs(*example_size)
@@ -128,6 +134,12 @@ def export_onnx(model: ExportableDepthModel, path: str | os.PathLike, example_si
                                     verbose=False)
     program.save(os.fspath(path))
     onnx.checker.check_model(os.fspath(path))
+    written = max((entry.version for entry in onnx.load(os.fspath(path), load_external_data=False).opset_import
+                   if entry.domain in ("", "ai.onnx")), default=None)
+    if written != opset:
+        path.unlink()
+        raise ValueError(f"the exporter wrote ONNX opset {written} instead of the requested {opset}; "
+                         f"nothing was kept at {path}: pass --opset {written}")
     return path
 
 

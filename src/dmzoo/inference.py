@@ -11,9 +11,15 @@ Files written by :func:`predict_folder` for a frame ``<stem>`` (``out/<stem>...`
                       pixel, ``float x, y, z`` in metres in the camera frame (x right, y down, z
                       forward; ``x = (u - cx) z / fx``, ``y = (v - cy) z / fy``) and ``uchar red,
                       green, blue`` from the RGB image (the paper's Figure 1).
+
+Each file is written to a temporary name in the output folder and renamed when complete, so a
+full disk or a kill leaves no partial file. Depth whose median lies outside
+:data:`~dmzoo.data.io.PLAUSIBLE_DEPTH_M` (a wrong depth scale), depth without any reading, and a
+non-finite prediction (corrupt weights) are errors that name the frame.
 """
 from __future__ import annotations
 
+import copy
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -23,6 +29,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from dmzoo.checkpoint_io import write_atomically
+from dmzoo.data.io import PLAUSIBLE_DEPTH_M, UINT16_INVALID, DataError, check_depth_plausible
 from dmzoo.models.base import DepthCompletionModel
 from dmzoo.module import DepthCompletionModule
 
@@ -82,6 +90,39 @@ def _as_network(model_or_checkpoint: ModelOrCheckpoint) -> tuple[nn.Module, bool
                      f"path, got {type(model_or_checkpoint).__name__}")
 
 
+def _on_device(network: nn.Module, device: str | torch.device | None) -> nn.Module:
+    """``network`` if it is on ``device`` (or no device is asked), else a copy moved there.
+
+    The caller's model is never moved, so a failure on the target device cannot strand its weights.
+    """
+    current = next(network.parameters()).device
+    if device is None or torch.device(device) == current:
+        return network
+    target = torch.device(device)
+    if target.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {str(device)!r} is not available (no CUDA GPU is visible to torch); "
+                         "use device='cpu'")
+    return copy.deepcopy(network).to(target)
+
+
+def _depth_in_metres(depth: np.ndarray, depth_scale: float | None, invalid_value: int | None) -> np.ndarray:
+    """Float depth as metres (or divided by ``depth_scale``); integer depth needs ``depth_scale``."""
+    if not isinstance(depth, np.ndarray) or not np.issubdtype(depth.dtype, np.number):
+        raise ValueError(f"depth must be an H x W numpy array of metres (0 = missing), got "
+                         f"{getattr(depth, 'dtype', type(depth).__name__)}")
+    if depth_scale is not None and not depth_scale > 0:
+        raise ValueError(f"depth_scale must be positive (stored units per metre), got {depth_scale}")
+    if np.issubdtype(depth.dtype, np.integer):
+        if depth_scale is None:
+            raise ValueError(f"depth is {depth.dtype}, i.e. in sensor units, not metres: pass depth_scale, "
+                             "the units per metre (e.g. depth_scale=1000 for uint16 millimetres)")
+        metres = depth.astype(np.float32) / np.float32(depth_scale)
+        if invalid_value is not None:
+            metres[depth == invalid_value] = 0.0
+        return metres
+    return depth if depth_scale is None else (depth / depth_scale).astype(np.float32)
+
+
 def _check_frame(rgb: np.ndarray, depth: np.ndarray) -> None:
     if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ValueError(f"rgb must be an H x W x 3 uint8 numpy array, got "
@@ -103,32 +144,51 @@ def _check_frame(rgb: np.ndarray, depth: np.ndarray) -> None:
 
 @torch.no_grad()
 def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrCheckpoint,
-             device: str | torch.device | None = None, align_median: bool | None = None) -> np.ndarray:
+             device: str | torch.device | None = None, align_median: bool | None = None,
+             depth_scale: float | None = None, invalid_value: int | None = UINT16_INVALID,
+             depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M) -> np.ndarray:
     """Complete one frame: ``rgb`` (H, W, 3) uint8 and sensor ``depth`` (H, W) metres -> (H, W) float32 metres.
 
     Args:
         rgb, depth: the frame; depth 0 marks missing readings.
         model_or_checkpoint: a ``DepthCompletionModule``, a zoo model or a checkpoint path (loaded
             on each call; load once with :func:`load_module` to complete many frames).
-        device: where to run (default: the model's device).
+        device: where to run (default: the model's device). A model elsewhere is copied there;
+            the caller's model is not moved.
         align_median: median-align the prediction to the sensor; default: the module's setting
             (``False`` for a bare model).
+        depth_scale: units per metre of ``depth``; required for integer depth (e.g. 1000 for
+            uint16 millimetres), float depth is metres unless given.
+        invalid_value: integer depth value meaning "no reading" (65535); None keeps it as depth.
+        depth_range: (low, high) metres the median valid depth must lie in, else the scale is
+            probably wrong and a ``ValueError`` says so; None skips the check.
+
+    Raises:
+        ValueError: bad arrays, no valid depth, implausible depth units, or a non-finite
+            prediction (the model's weights are corrupt).
     """
+    depth = _depth_in_metres(depth, depth_scale, invalid_value)
     _check_frame(rgb, depth)
+    check_depth_plausible(depth, "depth", depth_range)
     network, aligned = _as_network(model_or_checkpoint)
     if align_median is None:
         align_median = aligned
+    network = _on_device(network, device)
+    target = next(network.parameters()).device
     was_training = network.training
     network.eval()
-    target = torch.device(device) if device is not None else next(network.parameters()).device
-    network.to(target)
     rgb_t = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float().div_(255.0)[None].to(target)
     depth_t = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None, None].to(target)
     try:
         result = network.predict(rgb_t, depth_t, align_median=align_median)
     finally:
         network.train(was_training)
-    return result[0, 0].float().cpu().numpy()
+    completed = result[0, 0].float().cpu().numpy()
+    bad = int((~np.isfinite(completed)).sum())
+    if bad:
+        raise ValueError(f"the model predicted {bad} non-finite depth values (NaN or inf) of {completed.size}; its "
+                         "weights are probably corrupt: check the checkpoint, or retrain")
+    return completed
 
 
 def write_depth_png(path: str | os.PathLike, depth: np.ndarray, png_scale: float = 1000.0) -> Path:
@@ -137,10 +197,13 @@ def write_depth_png(path: str | os.PathLike, depth: np.ndarray, png_scale: float
 
     if png_scale <= 0:
         raise ValueError(f"png_scale must be positive (stored units per metre), got {png_scale}")
-    values = np.clip(np.rint(np.nan_to_num(depth, nan=0.0) * png_scale), 0, UINT16_MAX).astype(np.uint16)
-    path = Path(path)
-    Image.fromarray(values).save(path)
-    return path
+    units = np.rint(np.nan_to_num(depth, nan=0.0) * png_scale)
+    if units.max(initial=0) > UINT16_MAX:
+        far = float(np.nanmax(depth))
+        raise ValueError(f"png_scale {png_scale:g} cannot store depth up to {far:.4g} m in a 16-bit PNG "
+                         f"(max {UINT16_MAX} units); use a png_scale of at most {UINT16_MAX / far:.6g}")
+    values = np.clip(units, 0, UINT16_MAX).astype(np.uint16)
+    return write_atomically(path, lambda handle: Image.fromarray(values).save(handle, format="PNG"))
 
 
 def write_color_png(path: str | os.PathLike, depth: np.ndarray, cmap: str = "turbo") -> Path:
@@ -151,9 +214,8 @@ def write_color_png(path: str | os.PathLike, depth: np.ndarray, cmap: str = "tur
 
     valid = np.isfinite(depth) & (depth > 0)
     vmin, vmax = np.percentile(depth[valid], [1, 99]) if valid.any() else (0.0, 1.0)
-    path = Path(path)
-    Image.fromarray(_colourise(np.where(valid, depth, np.nan), float(vmin), float(vmax), cmap)).save(path)
-    return path
+    image = Image.fromarray(_colourise(np.where(valid, depth, np.nan), float(vmin), float(vmax), cmap))
+    return write_atomically(path, lambda handle: image.save(handle, format="PNG"))
 
 
 def write_ply(path: str | os.PathLike, depth: np.ndarray, rgb: np.ndarray, intrinsics: Intrinsics) -> Path:
@@ -175,11 +237,12 @@ def write_ply(path: str | os.PathLike, depth: np.ndarray, rgb: np.ndarray, intri
     header = ("ply\nformat binary_little_endian 1.0\ncomment dmzoo completed depth, metres, camera frame\n"
               f"element vertex {z.size}\nproperty float x\nproperty float y\nproperty float z\n"
               "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
-    path = Path(path)
-    with path.open("wb") as handle:
+
+    def write(handle) -> None:
         handle.write(header.encode("ascii"))
         handle.write(points.tobytes())
-    return path
+
+    return write_atomically(path, write)
 
 
 @dataclass
@@ -194,10 +257,11 @@ class FolderPrediction:
 
 
 def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.PathLike,
-                   output_dir: str | os.PathLike, depth_scale: float = 1000.0, png_scale: float = 1000.0,
+                   output_dir: str | os.PathLike, depth_scale: float | None = None, png_scale: float = 1000.0,
                    intrinsics: Intrinsics | Sequence[float] | np.ndarray | None = None,
                    device: str | torch.device | None = None, align_median: bool | None = None,
-                   cmap: str = "turbo") -> FolderPrediction:
+                   cmap: str = "turbo", depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M
+                   ) -> FolderPrediction:
     """Complete every frame of ``input_dir/rgb`` + ``input_dir/depth`` and write the files of the module doc.
 
     The layout is that of :class:`~dmzoo.data.folder.RGBDFolderDataModule` (stems matched across
@@ -206,10 +270,17 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
     frames are still processed. Colour of another resolution than the depth (same aspect ratio)
     is resized onto the depth grid.
 
+    A frame whose depth has no reading or implausible units (see ``depth_range``) is listed in
+    ``failed``. An empty folder, a non-finite prediction and a file that cannot be written raise
+    ``ValueError`` naming the frame or file.
+
     Args:
-        depth_scale: stored input depth units per metre (1000 for millimetre PNGs, 1 for metres).
+        depth_scale: stored input depth units per metre (1000 for millimetre PNGs, 1 for metres);
+            None: 1000 for integer files, metres for float ``.tif``/``.npy`` files.
         png_scale: output PNG units per metre (1000: millimetres).
         intrinsics: of the depth grid, ``(fx, fy, cx, cy)`` or a 3x3 matrix; enables the PLY files.
+        device: where to run; the model is copied there once, not moved.
+        depth_range: as in :func:`complete`.
     """
     from dmzoo.data.folder import DEPTH_SUFFIXES, RGB_SUFFIXES, index_folder
     from dmzoo.data.io import DataError, check_sizes, read_depth_array, read_rgb, require_dir, resize_rgb
@@ -217,13 +288,17 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
     root = require_dir(input_dir, "predict input folder", "pass the folder holding rgb/ and depth/")
     rgb_dir = require_dir(root / "rgb", "colour folder", "put the colour images in <input>/rgb/")
     depth_dir = require_dir(root / "depth", "depth folder", "put the sensor depth maps in <input>/depth/")
-    if png_scale <= 0 or depth_scale <= 0:
+    if not png_scale > 0 or (depth_scale is not None and not depth_scale > 0):
         raise ValueError(f"depth_scale and png_scale must be positive (units per metre), got "
                          f"{depth_scale}, {png_scale}")
     camera = Intrinsics.from_any(intrinsics) if intrinsics is not None else None
     network, aligned = _as_network(model_or_checkpoint)
+    network = _on_device(network, device)
     out = Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"{out}: cannot create the output folder ({error.strerror or error})") from error
     rgb_files, rgb_problems = index_folder(rgb_dir, RGB_SUFFIXES)
     depth_files, depth_problems = index_folder(depth_dir, DEPTH_SUFFIXES)
     report = FolderPrediction(failed=[str(p) for p in rgb_problems + depth_problems])
@@ -231,22 +306,33 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         report.missing.append(f"{rgb_files[stem]}: no depth map {depth_dir / stem}.(png|tif|tiff|npy)")
     for stem in sorted(set(depth_files) - set(rgb_files)):
         report.missing.append(f"{depth_files[stem]}: no colour image {rgb_dir / stem}.(jpg|jpeg|png)")
+    if not rgb_files and not depth_files:
+        raise DataError(f"{root}: no frames to predict: {rgb_dir} and {depth_dir} hold no "
+                        f"{'/'.join(RGB_SUFFIXES)} and {'/'.join(DEPTH_SUFFIXES)} files")
     for stem in sorted(set(rgb_files) & set(depth_files)):
         try:
             rgb = read_rgb(rgb_files[stem])
             sensor = read_depth_array(depth_files[stem], depth_scale)
             check_sizes(rgb_files[stem], rgb.shape, depth_files[stem], sensor.shape, exact=False)
+            check_depth_plausible(sensor, depth_files[stem], depth_range)
         except DataError as error:
             report.failed.append(f"{stem}: {error}")
             continue
         rgb = resize_rgb(rgb, sensor.shape)
-        depth = complete(rgb, sensor, network, device=device,
-                         align_median=aligned if align_median is None else align_median)
+        try:
+            depth = complete(rgb, sensor, network, align_median=aligned if align_median is None else align_median,
+                             depth_range=None)
+        except ValueError as error:
+            raise ValueError(f"frame {stem} ({depth_files[stem]}): {error}") from error
         target = out / stem
-        target.parent.mkdir(parents=True, exist_ok=True)
-        write_depth_png(f"{target}_depth.png", depth, png_scale)
-        write_color_png(f"{target}_color.png", depth, cmap)
-        if camera is not None:
-            write_ply(f"{target}.ply", depth, rgb, camera)
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            write_depth_png(f"{target}_depth.png", depth, png_scale)
+            write_color_png(f"{target}_color.png", depth, cmap)
+            if camera is not None:
+                write_ply(f"{target}.ply", depth, rgb, camera)
+        except OSError as error:
+            raise ValueError(f"{target}_*: could not write the output of frame {stem} ({error.strerror or error}); "
+                             f"check that {out} is writable and has free space") from error
         report.written.append(stem)
     return report

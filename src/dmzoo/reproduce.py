@@ -4,7 +4,8 @@ A recipe describes its runs as :class:`Experiment` objects and calls :func:`run_
 then :func:`write_table`. Each run trains and tests through Lightning's ``Trainer`` in its own
 directory under ``--out``, holding its checkpoints, its resolved configuration
 (``config.yaml``) and, once finished, its test metrics (``metrics.json``). Rerunning a recipe
-skips finished runs and resumes an interrupted one from its ``last.ckpt``.
+skips finished runs and resumes an interrupted one from its newest intact checkpoint (checkpoints
+are written atomically; a truncated ``last.ckpt`` is skipped with a warning).
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ import lightning as L
 import yaml
 
 from dmzoo.callbacks import BatchNormSchedule
+from dmzoo.checkpoint_io import SafeCheckpointIO, newest_intact_checkpoint
 from dmzoo.module import DepthCompletionModule
 
 #: The header of every table made on the embedded sample instead of the paper's dataset.
@@ -151,6 +153,7 @@ def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace) 
     settings = dict(max_epochs=args.epochs, accelerator=args.accelerator, devices=args.devices,
                     precision=args.precision, default_root_dir=run_dir,
                     callbacks=[checkpoint, on_exception, BatchNormSchedule(finetune_epochs=1)],
+                    plugins=[SafeCheckpointIO()],
                     logger=L.pytorch.loggers.CSVLogger(run_dir, name="logs"),
                     num_sanity_val_steps=0, enable_model_summary=False)
     if args.smoke:
@@ -160,9 +163,9 @@ def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace) 
     trainer = L.Trainer(**settings)
     config = {"experiment": experiment.name, "module": dict(module.hparams),
               "datamodule": _plain(dict(getattr(datamodule, "hparams", {}))),
-              "trainer": _plain({k: v for k, v in settings.items() if k not in ("callbacks", "logger")})}
+              "trainer": _plain({k: v for k, v in settings.items() if k not in ("callbacks", "logger", "plugins")})}
     (run_dir / "config.yaml").write_text(yaml.safe_dump(_plain(config), sort_keys=False))
-    resume = last if last.exists() else None
+    resume = newest_intact_checkpoint(run_dir)
     if resume:
         print(f"[{experiment.name}] resuming from {resume}")
     trainer.fit(module, datamodule, ckpt_path=resume)

@@ -24,6 +24,12 @@ Emulated holes come from :mod:`dmzoo.data.sampling` (``emulator`` is a name for
 training split draws a fresh corruption on every visit of a frame; val/test/predict draw
 ``seeded_rng(seed, index)``, so an evaluation sees the same corruption on every run.
 
+Each frame read is checked: a depth map the mode uses must have valid readings whose median lies
+in ``depth_range`` metres (a wrong depth scale fails here, naming the file). ``verify_on_setup``
+reads every frame once before training (what ``dmzoo verify-data`` does), so a corrupt frame
+fails at start-up rather than in epoch 2; ``skip_bad_frames`` leaves such frames out instead and
+logs each one.
+
 Per frame the order is: read (dataset-specific crop/resize to its working resolution) -> build
 input and target for the mode (emulation sees the unaugmented frame, so the segmentation cache
 keyed by the frame's file stays valid) -> optional crop -> training augmentation -> tensors.
@@ -31,6 +37,7 @@ keyed by the frame's file stays valid) -> optional crop -> training augmentation
 from __future__ import annotations
 
 import abc
+import logging
 import math
 import os
 from collections.abc import Callable, Hashable, Mapping, Sequence
@@ -43,7 +50,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from dmzoo.data.augment import AugmentationConfig, CropAnchor, JointAugmentation, crop_origin
-from dmzoo.data.io import DataError, require_dir
+from dmzoo.data.io import PLAUSIBLE_DEPTH_M, DataError, check_depth_plausible, require_dir
 
 InputMode = Literal["sensor", "emulate_from_gt", "emulate_from_sensor"]
 INPUT_MODES: tuple[str, ...] = ("sensor", "emulate_from_gt", "emulate_from_sensor")
@@ -53,6 +60,7 @@ Emulator = Callable[..., np.ndarray]
 """``emulator(rgb HxWx3 uint8, depth HxW float32 metres, rng, key=None) -> HxW float32``."""
 
 MAX_LISTED_PROBLEMS = 5
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -102,6 +110,23 @@ class FrameSource(abc.ABC):
     @abc.abstractmethod
     def load(self, index: int) -> RawSample:
         """Read frame ``index``."""
+
+
+class SubsetSource(FrameSource):
+    """The frames ``indices`` of another source (the good ones, after a pre-scan)."""
+
+    def __init__(self, source: FrameSource, indices: Sequence[int]) -> None:
+        self.source, self.indices = source, list(indices)
+        self.has_sensor, self.has_gt = source.has_sensor, source.has_gt
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def name(self, index: int) -> str:
+        return self.source.name(self.indices[index])
+
+    def load(self, index: int) -> RawSample:
+        return self.source.load(self.indices[index])
 
 
 class FrameListSource(FrameSource):
@@ -165,12 +190,16 @@ class DepthCompletionDataset(Dataset):
         require_gt: False lets ``"sensor"`` mode run on frames without ground truth (prediction
             on benchmark test sets); their ``gt`` is all zeros (invalid).
         dataset_name: used in error messages.
+        depth_range: (low, high) metres for the median of each used depth map; None: no check.
+        skip_bad_frames: a frame that fails to read or check is logged and replaced by the next
+            good one instead of stopping the run.
     """
 
     def __init__(self, source: FrameSource, *, input_mode: str, emulator: Emulator | None, train: bool,
                  seed: int = 0, augmentation: AugmentationConfig | None = None,
                  crop: tuple[int, int] | None = None, crop_anchor: CropAnchor = "random",
-                 require_gt: bool = True, dataset_name: str = "dataset") -> None:
+                 require_gt: bool = True, dataset_name: str = "dataset",
+                 depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M, skip_bad_frames: bool = False) -> None:
         check_input_mode(input_mode)
         if input_mode in ("sensor", "emulate_from_sensor") and not source.has_sensor:
             hint = "use input_mode='emulate_from_gt'" if source.has_gt else "this split cannot be used"
@@ -184,6 +213,10 @@ class DepthCompletionDataset(Dataset):
         if input_mode.startswith("emulate") and emulator is None:
             raise ValueError(f"input_mode={input_mode!r} needs an emulator")
         self.source = source
+        self.checked_maps = (("sensor",) if input_mode in ("sensor", "emulate_from_sensor") else ()) + \
+            (("gt",) if input_mode == "emulate_from_gt" or (input_mode == "sensor" and require_gt) else ())
+        self.depth_range = depth_range
+        self.skip_bad_frames = bool(skip_bad_frames)
         self.input_mode = input_mode
         self.emulator = emulator
         self.train = train
@@ -230,8 +263,27 @@ class DepthCompletionDataset(Dataset):
                              f"{source.shape} (frame {raw.name})")
         return emulated, source
 
-    def __getitem__(self, index: int) -> dict[str, Any]:
+    def load_checked(self, index: int) -> RawSample:
+        """Read frame ``index`` and check the depth maps its mode uses (see the module doc)."""
         raw = self.source.load(index)
+        for key in self.checked_maps:
+            check_depth_plausible(getattr(raw, key), f"{raw.key} ({key})", self.depth_range)
+        return raw
+
+    def _load_or_skip(self, index: int) -> tuple[int, RawSample]:
+        """The frame at ``index``, or with ``skip_bad_frames`` the next one that reads and checks."""
+        for offset in range(len(self.source) if self.skip_bad_frames else 1):
+            position = (index + offset) % len(self.source)
+            try:
+                return position, self.load_checked(position)
+            except DataError as error:
+                if not self.skip_bad_frames:
+                    raise
+                log.warning("skip_bad_frames: skipped frame %s: %s", self.source.name(position), error)
+        raise DataError(f"skip_bad_frames: no frame of {len(self.source)} could be read; see the warnings above")
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        index, raw = self._load_or_skip(index)
         rng = self._training_rng() if self.train else _evaluation_rng(self.seed, index)
         depth, target = self._input_and_target(raw, rng)
         rgb = raw.rgb
@@ -318,6 +370,12 @@ class DepthDataModule(L.LightningDataModule):
         persistent_workers: keep workers between epochs; only applied when num_workers > 0.
         seed: seed of the evaluation corruption (``seeded_rng(seed, index)``).
         drop_last: drop the last incomplete training batch (BatchNorm dislikes batches of 1).
+        depth_range: (low, high) metres the median valid depth of every frame must lie in
+            (default :data:`~dmzoo.data.io.PLAUSIBLE_DEPTH_M`); None disables the unit check.
+        verify_on_setup: read and check every frame of a split when it is set up, and stop with
+            the list of bad files before training starts.
+        skip_bad_frames: leave bad frames out (found by ``verify_on_setup``, or when read) and log
+            each one, instead of stopping.
     """
 
     dataset_name: ClassVar[str] = "dataset"
@@ -332,7 +390,8 @@ class DepthDataModule(L.LightningDataModule):
                  eval_crop: Sequence[int] | None = None, crop_anchor: CropAnchor = "random",
                  batch_size: int = 8, eval_batch_size: int | None = None, num_workers: int = 0,
                  pin_memory: bool = False, persistent_workers: bool = True, seed: int = 0,
-                 drop_last: bool = True) -> None:
+                 drop_last: bool = True, depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M,
+                 verify_on_setup: bool = False, skip_bad_frames: bool = False) -> None:
         super().__init__()
         # Records the subclass's constructor arguments too (Lightning walks the __init__ frames),
         # so checkpoints and CLI configs say which data a model was trained on.
@@ -371,6 +430,11 @@ class DepthDataModule(L.LightningDataModule):
         self.persistent_workers = bool(persistent_workers)
         self.seed = int(seed)
         self.drop_last = bool(drop_last)
+        if depth_range is not None and not 0 <= depth_range[0] < depth_range[1]:
+            raise ValueError(f"depth_range must be (low, high) metres with 0 <= low < high, or None, got {depth_range}")
+        self.depth_range = None if depth_range is None else (float(depth_range[0]), float(depth_range[1]))
+        self.verify_on_setup = bool(verify_on_setup)
+        self.skip_bad_frames = bool(skip_bad_frames)
         self._emulator: Emulator | None = None
         self.datasets: dict[str, DepthCompletionDataset] = {}
 
@@ -425,12 +489,34 @@ class DepthDataModule(L.LightningDataModule):
                             f"check the layout with `dmzoo verify-data {self.cli_name} {self.root}`")
         mode = self.mode_for(split)
         train = split == "train"
-        return DepthCompletionDataset(
+        dataset = DepthCompletionDataset(
             discovery.source, input_mode=mode,
             emulator=self.emulator if mode.startswith("emulate") else None, train=train,
             seed=self.seed, augmentation=self.augmentation if train else None,
             crop=self.train_crop if train else self.eval_crop, crop_anchor=self.crop_anchor,
-            require_gt=self.requires_gt(split), dataset_name=f"{self.dataset_name} ({split})")
+            require_gt=self.requires_gt(split), dataset_name=f"{self.dataset_name} ({split})",
+            depth_range=self.depth_range, skip_bad_frames=self.skip_bad_frames)
+        if self.verify_on_setup:
+            self._prescan(dataset, split)
+        return dataset
+
+    def _prescan(self, dataset: DepthCompletionDataset, split: str) -> None:
+        """Read every frame of ``dataset``; raise listing the bad ones, or drop them with ``skip_bad_frames``."""
+        good, problems = [], []
+        for index in range(len(dataset.source)):
+            try:
+                dataset.load_checked(index)
+                good.append(index)
+            except (DataError, OSError) as error:
+                problems.append(Problem("", str(error)))
+        if not self.skip_bad_frames:
+            raise_for_problems(problems, f"{type(self).__name__} split {split!r} (verify_on_setup)",
+                               f"dmzoo verify-data {self.cli_name} {self.root}")
+        for problem in problems:
+            log.warning("skip_bad_frames: left out of split %r: %s", split, problem)
+        if not good:
+            raise DataError(f"{self.root}: every frame of split {split!r} is bad; see the warnings above")
+        dataset.source = SubsetSource(dataset.source, good)
 
     def setup(self, stage: str | None = None) -> None:
         wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",),

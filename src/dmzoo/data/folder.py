@@ -4,6 +4,7 @@ Layout under ``root``::
 
     rgb/<stem>.jpg|.jpeg|.png         colour
     depth/<stem>.png|.tif|.tiff|.npy  sensor depth; metres = stored value / depth_scale, 0 = missing
+                                      (default: integer files in millimetres, float files in metres)
     gt/<stem>.png|...                 optional dense ground truth, same units (or gt_scale)
     splits/train.txt, splits/val.txt  optional: one stem per line (test.txt optional, else val)
 
@@ -53,7 +54,7 @@ class _FolderFrame:
 class FolderSource(FrameListSource):
     """Reads a frame of an RGB-D folder, aligning colour to depth and resizing on request."""
 
-    def __init__(self, frames: list[_FolderFrame], *, has_gt: bool, depth_scale: float, gt_scale: float,
+    def __init__(self, frames: list[_FolderFrame], *, has_gt: bool, depth_scale: float | None, gt_scale: float | None,
                  image_size: tuple[int, int] | None, resize_rgb_to_depth: bool) -> None:
         super().__init__(frames)
         self.has_gt = has_gt
@@ -82,7 +83,8 @@ class RGBDFolderDataModule(DepthDataModule):
 
     Args:
         root: the folder with ``rgb/``, ``depth/`` and optionally ``gt/`` and ``splits/``.
-        depth_scale: stored depth units per metre (1000 for millimetre PNGs, 1 for metres).
+        depth_scale: stored depth units per metre (1000 for millimetre PNGs, 1 for metres); None:
+            1000 for integer files, metres for float ``.tif``/``.npy`` files.
         gt_scale: ground-truth units per metre; None = ``depth_scale``.
         image_size: (H, W) to resize every frame to (colour by area averaging, depth by nearest
             neighbour); None keeps the depth resolution.
@@ -100,7 +102,7 @@ class RGBDFolderDataModule(DepthDataModule):
     metric_kind = "indoor"
     cli_name = "folder"
 
-    def __init__(self, root: str | os.PathLike, *, depth_scale: float = 1000.0, gt_scale: float | None = None,
+    def __init__(self, root: str | os.PathLike, *, depth_scale: float | None = None, gt_scale: float | None = None,
                  image_size: tuple[int, int] | None = None, resize_rgb_to_depth: bool = False,
                  val_fraction: float = 0.1, input_mode: str | None = None, **kwargs: Any) -> None:
         root_path = require_dir(root, f"{self.dataset_name} root",
@@ -108,11 +110,11 @@ class RGBDFolderDataModule(DepthDataModule):
         self.has_gt = (root_path / "gt").is_dir()
         super().__init__(root, input_mode=input_mode or ("sensor" if self.has_gt else "emulate_from_sensor"),
                          **kwargs)
-        if depth_scale <= 0 or (gt_scale is not None and gt_scale <= 0):
+        if any(scale is not None and not scale > 0 for scale in (depth_scale, gt_scale)):
             raise ValueError(f"depth_scale and gt_scale must be positive (stored units per metre), got "
                              f"{depth_scale}, {gt_scale}")
         holdout_indices(0, val_fraction)  # validates the fraction
-        self.depth_scale = float(depth_scale)
+        self.depth_scale = None if depth_scale is None else float(depth_scale)
         self.gt_scale = float(gt_scale) if gt_scale is not None else self.depth_scale
         self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
         self.resize_rgb_to_depth = bool(resize_rgb_to_depth)

@@ -2,7 +2,9 @@
 
 Every reader raises :class:`DataError` (a ``ValueError``) whose message starts with the file's path
 and says what was expected, so a broken frame in a 100k-frame dataset can be found and fixed.
-Depth readers return float32 metres with 0 meaning "no reading".
+Depth readers return float32 metres with 0 meaning "no reading". Integer depth is divided by its
+units per metre and its :data:`UINT16_INVALID` marker becomes 0; float depth files are metres
+unless a scale is given.
 """
 from __future__ import annotations
 
@@ -17,6 +19,13 @@ from PIL import Image, UnidentifiedImageError
 PathLike = str | os.PathLike
 
 DepthInterpolation = Literal["nearest", "bilinear"]
+#: The stored value many sensors and tools write for "no reading" in 16-bit depth; read as 0.
+UINT16_INVALID = 65535
+#: Units per metre of integer depth files when no scale is given: millimetres.
+DEFAULT_INTEGER_SCALE = 1000.0
+#: (low, high) metres that the median valid depth of a frame must lie in; outside, the depth
+#: scale is almost surely wrong (metres read as millimetres give ~2 mm, the reverse ~2 km).
+PLAUSIBLE_DEPTH_M = (0.05, 250.0)
 
 
 class DataError(ValueError):
@@ -79,11 +88,12 @@ def read_rgb(path: PathLike) -> np.ndarray:
     return np.asarray(image, dtype=np.uint8)
 
 
-def read_depth_png(path: PathLike, scale: float) -> np.ndarray:
+def read_depth_png(path: PathLike, scale: float, invalid_value: int | None = UINT16_INVALID) -> np.ndarray:
     """Read a 16-bit single-channel PNG and return ``value / scale`` as float32 metres.
 
     ``scale`` is the stored value of one metre: 4000 for Matterport3D (0.25 mm units), 1000 for
-    millimetres (ScanNet, most RGB-D cameras), 256 for KITTI. Stored 0 stays 0 (no reading).
+    millimetres (ScanNet, most RGB-D cameras), 256 for KITTI. Stored 0 and ``invalid_value``
+    (65535 by default; None keeps it as depth) become 0 (no reading).
     An 8-bit PNG is rejected: it cannot hold metric depth and usually means a visualisation
     was saved instead of the raw map.
     """
@@ -100,11 +110,25 @@ def read_depth_png(path: PathLike, scale: float) -> np.ndarray:
     else:
         raise _fail(path, f"expected a 16-bit single-channel depth PNG, found Pillow mode "
                           f"{image.mode!r}", "save depth as uint16 PNG (e.g. millimetres)")
-    return (values.astype(np.float32) / np.float32(scale)).astype(np.float32, copy=False)
+    return _integer_depth_to_metres(values, scale, invalid_value)
 
 
-def read_depth_array(path: PathLike, scale: float) -> np.ndarray:
-    """Read a depth map from .npy or 16-bit/float TIFF, returning ``value / scale`` in metres."""
+def _integer_depth_to_metres(values: np.ndarray, scale: float, invalid_value: int | None) -> np.ndarray:
+    depth = values.astype(np.float32) / np.float32(scale)
+    if invalid_value is not None:
+        depth[values == invalid_value] = 0.0
+    return depth
+
+
+def read_depth_array(path: PathLike, scale: float | None = None,
+                     invalid_value: int | None = UINT16_INVALID) -> np.ndarray:
+    """Read a depth map from .png, .npy or 16-bit/float TIFF as float32 metres.
+
+    Args:
+        scale: stored units per metre. None: :data:`DEFAULT_INTEGER_SCALE` (millimetres) for
+            integer files, metres for float files (float TIFF/.npy usually hold metres).
+        invalid_value: integer "no reading" marker, read as 0 (None keeps it as depth).
+    """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".npy":
@@ -121,16 +145,41 @@ def read_depth_array(path: PathLike, scale: float) -> np.ndarray:
         if values is None:
             raise _fail(path, "not a readable TIFF image")
     elif suffix == ".png":
-        return read_depth_png(path, scale)
+        return read_depth_png(path, DEFAULT_INTEGER_SCALE if scale is None else scale, invalid_value)
     else:
         raise _fail(path, f"unsupported depth file type {suffix!r}", "use .png, .tif, .tiff or .npy")
     values = np.squeeze(values)
     if values.ndim != 2 or not (np.issubdtype(values.dtype, np.number)):
         raise _fail(path, f"expected a 2-D numeric depth map, found shape {values.shape} "
                           f"dtype {values.dtype}")
-    depth = values.astype(np.float32) / np.float32(scale)
+    if np.issubdtype(values.dtype, np.integer):
+        depth = _integer_depth_to_metres(values, DEFAULT_INTEGER_SCALE if scale is None else scale, invalid_value)
+    else:
+        depth = values.astype(np.float32) / np.float32(1.0 if scale is None else scale)
     check_depth(depth, path)
     return depth
+
+
+def check_depth_plausible(depth: np.ndarray, source: PathLike,
+                          depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M) -> None:
+    """Raise naming ``source`` when a depth map (metres) has no valid reading or implausible units.
+
+    The median of the valid (> 0) depth must lie in ``depth_range`` metres; None skips that test
+    (for data that really is that near or far).
+    """
+    valid = depth[depth > 0]
+    if valid.size == 0:
+        raise _fail(source, "depth has no valid reading (every pixel is 0 or invalid)",
+                    "remove the frame, or check that the depth file is the raw sensor map")
+    if depth_range is None:
+        return
+    low, high = depth_range
+    median = float(np.median(valid))
+    if not low <= median <= high:
+        raise _fail(source, f"median depth is {median:.4g} m, outside the plausible {low:g}-{high:g} m, so the "
+                            f"depth scale (units per metre) is probably wrong",
+                    "set the depth scale (e.g. 1000 for millimetres, 1 for metres), or disable the check "
+                    "with depth_range=None if this depth is right")
 
 
 def check_depth(depth: np.ndarray, source: PathLike) -> None:

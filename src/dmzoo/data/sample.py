@@ -69,6 +69,8 @@ class MotorcycleRegion(Dataset):
 
     def __init__(self, rgb: np.ndarray, gt: np.ndarray, emulator: Emulator, length: int,
                  key: str, crop_size: tuple[int, int] | None = None, seed: int = 0) -> None:
+        if crop_size is not None and (len(crop_size) != 2 or min(crop_size) < 1):
+            raise ValueError(f"crop_size must be (height, width) with positive ints, got {tuple(crop_size)}")
         if crop_size is not None and (crop_size[0] > rgb.shape[0] or crop_size[1] > rgb.shape[1]):
             raise ValueError(f"crop_size {crop_size} (H, W) is larger than the {key} region "
                              f"{rgb.shape[:2]}; choose a smaller crop_size")

@@ -2,8 +2,10 @@
 
 It indexes every split the DataModule would serve (with the same options), reads every frame
 (or the first ``--limit``), and prints: frame counts per split, missing and unreadable files,
-size mismatches, depth value ranges in metres, and the first problems with their paths. Depth
-ranges that look like a wrong unit (e.g. millimetres read as metres) are flagged as warnings.
+size mismatches, depth value ranges in metres, and the first problems with their paths. A frame
+without any valid depth, or whose median depth lies outside the DataModule's ``depth_range`` (a
+wrong unit, e.g. millimetres read as metres), is a problem, as it would stop training; a typical
+depth unusual for the dataset kind is a warning.
 Exit status: 0 = usable (no problems), 1 = problems found, 2 = bad arguments or root.
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from dmzoo.data.base import DepthDataModule, FrameSource, Problem
 from dmzoo.data.folder import RGBDFolderDataModule
-from dmzoo.data.io import DataError
+from dmzoo.data.io import DataError, check_depth_plausible
 from dmzoo.data.kitti import KittiDepthCompletionDataModule
 from dmzoo.data.matterport import MatterportDataModule
 from dmzoo.data.nyuv2 import NYUv2DataModule
@@ -69,9 +71,10 @@ def _depth_stats(depth: np.ndarray) -> tuple[float, float, float, float]:
 class _FrameChecker(Dataset):
     """Reads frames of a source and reports instead of raising (so workers can do the reading)."""
 
-    def __init__(self, source: FrameSource, count: int) -> None:
+    def __init__(self, source: FrameSource, count: int, depth_range: tuple[float, float] | None) -> None:
         self.source = source
         self.count = count
+        self.depth_range = depth_range
 
     def __len__(self) -> int:
         return self.count
@@ -86,6 +89,10 @@ class _FrameChecker(Dataset):
         for key, depth in (("sensor", sample.sensor), ("gt", sample.gt)):
             if depth is not None:
                 check.stats[key] = _depth_stats(depth)
+                try:
+                    check_depth_plausible(depth, f"{sample.key} ({key})", self.depth_range)
+                except DataError as error:
+                    check.error = check.error or str(error)
         return check
 
 
@@ -109,21 +116,18 @@ def check_split(datamodule: DepthDataModule, split: str, *, limit: int | None = 
     if len(source) == 0:
         report.problems.append(Problem(str(datamodule.root), f"split {split!r} has no usable frames"))
         return report
-    loader = DataLoader(_FrameChecker(source, report.checked), batch_size=8, num_workers=workers,
+    loader = DataLoader(_FrameChecker(source, report.checked, datamodule.depth_range), batch_size=8, num_workers=workers,
                         collate_fn=_as_list)
     for batch in loader:
         for check in batch:
             report.frames.append(check)
+            if check.shape is not None:
+                report.readable += 1
             if check.error is not None:
                 report.problems.append(Problem("", check.error))
-            else:
-                report.readable += 1
     low, high = PLAUSIBLE_MEDIAN_M[datamodule.metric_kind]
     for key in ("sensor", "gt"):
         medians = [c.stats[key][1] for c in report.frames if key in c.stats and c.stats[key][3] > 0]
-        empty = sum(1 for c in report.frames if key in c.stats and c.stats[key][3] == 0)
-        if empty:
-            report.warnings.append(f"{split}: {empty} frame(s) have no valid {key} depth at all")
         if medians:
             typical = float(np.median(medians))
             if not low <= typical <= high:
