@@ -69,8 +69,8 @@ class DmzooArgumentParser(LightningArgumentParser):
     """LightningCLI's parser, whose errors about the DataModule list the dmzoo DataModules."""
 
     def error(self, message: str, ex: Exception | None = None) -> NoReturn:
-        cause = _innermost(ex)
-        if cause is not None and cause is not ex and isinstance(cause, (ValueError, OSError)):
+        cause = _user_error(ex)
+        if cause is not None and cause is not ex:
             message = f"{cause} (while parsing: {message.splitlines()[0]})"
         if 'key "data"' in message:
             choices = "\n".join(f"  {path}   ({name})" for name, path in DATAMODULES.items())
@@ -177,11 +177,19 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _innermost(error: BaseException | None) -> BaseException | None:
-    """The first exception of the chain of causes (what the user has to fix)."""
-    while error is not None and (error.__cause__ or error.__context__) is not None:
+def _user_error(error: BaseException | None) -> ValueError | OSError | None:
+    """The deepest ``ValueError`` or ``OSError`` in the chain of causes: what the user has to fix.
+
+    jsonargparse and Lightning wrap an error of a dmzoo class in their own; the dmzoo one
+    (a :class:`~dmzoo.data.io.DataError`, a :class:`~dmzoo.checkpoint_io.CheckpointError`, ...)
+    says what to fix.
+    """
+    found = None
+    while error is not None:
+        if isinstance(error, (ValueError, OSError)):
+            found = error
         error = error.__cause__ or error.__context__
-    return error
+    return found
 
 
 # ------------------------------------------------------------------------------------- export
@@ -268,8 +276,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         DmzooCLI(args=None if argv is None else args)
     except Exception as error:
-        cause = _innermost(error)
-        if not isinstance(cause, (ValueError, OSError)):
+        cause = _user_error(error)
+        if cause is None:
             raise
         command = f"dmzoo {args[0]}" if args and not args[0].startswith("-") else "dmzoo"
         print(f"{command}: error: {cause}", file=sys.stderr)

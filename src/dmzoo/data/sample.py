@@ -69,8 +69,6 @@ class MotorcycleRegion(Dataset):
 
     def __init__(self, rgb: np.ndarray, gt: np.ndarray, emulator: Emulator, length: int,
                  key: str, crop_size: tuple[int, int] | None = None, seed: int = 0) -> None:
-        if crop_size is not None and (len(crop_size) != 2 or min(crop_size) < 1):
-            raise ValueError(f"crop_size must be (height, width) with positive ints, got {tuple(crop_size)}")
         if crop_size is not None and (crop_size[0] > rgb.shape[0] or crop_size[1] > rgb.shape[1]):
             raise ValueError(f"crop_size {crop_size} (H, W) is larger than the {key} region "
                              f"{rgb.shape[:2]}; choose a smaller crop_size")
@@ -123,6 +121,8 @@ class MotorcycleDataModule(L.LightningDataModule):
         super().__init__()
         if not 0.05 <= holdout_fraction <= 0.5:
             raise ValueError(f"holdout_fraction must be in [0.05, 0.5], got {holdout_fraction}")
+        if len(crop_size) != 2 or min(crop_size) < 1:
+            raise ValueError(f"crop_size must be (height, width) with positive ints, got {tuple(crop_size)}")
         self.save_hyperparameters(ignore=["emulator"] if callable(emulator) else None)
         self.emulator = (build_emulator(emulator, **dict(emulator_kwargs or {}))
                          if isinstance(emulator, str) else emulator)
