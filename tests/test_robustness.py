@@ -326,7 +326,7 @@ def test_all_zero_depth_is_not_usable_and_fails_its_frame_in_predict(tmp_path):
 # ---------------------------------------------------------------------------------- settings
 @pytest.mark.parametrize("command, expected", [
     (["fit", "--config", str(CONFIGS / "folder_finetune.yaml"), "--data.init_args.root", "/absent/frames"],
-     "/absent/frames: RGB-D folder root does not exist"),
+     "/absent/frames: data root does not exist"),
     (["fit", "--config", SAMPLE, "--model.init_args.lr", "-1"], "Adam needs lr > 0"),
 ])
 def test_bad_settings_fail_in_one_line_that_starts_with_the_cause(command, expected, capsys):
@@ -341,3 +341,10 @@ def test_bad_crop_and_opset_are_refused(tmp_path, capsys):
     checkpoint = str(write_checkpoint(tmp_path / "m.ckpt"))
     assert main(["export", "--checkpoint", checkpoint, "--opset", "5", "--output", str(tmp_path / "m.onnx")]) == 2
     assert "ONNX opset 5 is not supported" in capsys.readouterr().err and not (tmp_path / "m.onnx").exists()
+
+
+def test_predict_step_names_the_frames_whose_depth_is_not_finite(tmp_path):
+    module = DepthCompletionModule.load_from_checkpoint(nan_checkpoint(tmp_path)).eval()
+    batch = {"rgb": torch.rand(2, 3, 32, 48), "depth": torch.rand(2, 1, 32, 48) + 1, "name": ["a", "b"]}
+    with torch.no_grad(), pytest.raises(ValueError, match=r"frame\(s\) a, b of batch 0.*corrupt"):
+        module.predict_step(batch, 0)

@@ -21,7 +21,7 @@ model:
     model: dm_lrn_b4
     loss: pairwise_log_l1
     lr: 1.0e-5
-    pretrained: false  # the weights come from --ckpt_path (a trained checkpoint)
+    pretrained: true
     align_median: true
 data:
   class_path: dmzoo.data.folder.RGBDFolderDataModule

@@ -41,10 +41,12 @@ from typing import Any, NoReturn
 import lightning as L
 import yaml
 from lightning.fabric.plugins import CheckpointIO
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from dmzoo.checkpoint_io import CheckpointError, SafeCheckpointIO, newest_intact_checkpoint, read_lightning_checkpoint
+from dmzoo.data.io import require_dir
 from dmzoo.module import DepthCompletionModule
 
 __all__ = ["DATAMODULES", "DmzooArgumentParser", "DmzooCLI", "export_main", "main", "predict_folder_main"]
@@ -61,6 +63,7 @@ DATAMODULES: dict[str, str] = {
 EXTRA_SUBCOMMANDS = ("verify-data", "export")
 #: ``ckpt_path`` values that Lightning resolves itself rather than naming a file.
 SPECIAL_CKPT_PATHS = ("best", "hpc", "registry")
+PACKAGE_DIR = Path(__file__).resolve().parent
 #: Module settings that may differ from a checkpoint's: they do not change what the weights mean.
 RUNTIME_SETTINGS = frozenset({"pretrained", "compile_model", "channels_last"})
 
@@ -103,6 +106,13 @@ class DmzooCLI(LightningCLI):
         parser.add_lightning_class_args(ModelCheckpoint, "checkpoint")
         parser.set_defaults({"checkpoint.save_last": True})
         parser.link_arguments("trainer.default_root_dir", "checkpoint.dirpath", compute_fn=_checkpoint_dir)
+
+    def before_instantiate_classes(self) -> None:
+        """Check the data root before the model is built, which may download encoder weights."""
+        settings = self.config[self.subcommand] if self.subcommand else self.config
+        root = getattr(getattr(settings.get("data"), "init_args", None), "root", None)
+        if root is not None:
+            require_dir(root, "data root", "pass the dataset folder with --data.init_args.root")
 
     def parse_arguments(self, parser: LightningArgumentParser, args: Any) -> None:
         self._command_line = [] if isinstance(args, Mapping) else list(sys.argv[1:] if args is None else args)
@@ -177,19 +187,31 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _user_error(error: BaseException | None) -> ValueError | OSError | None:
-    """The deepest ``ValueError`` or ``OSError`` in the chain of causes: what the user has to fix.
+def _user_error(error: BaseException | None) -> BaseException | None:
+    """The error in the chain of causes that says what the user has to fix, or None for a bug.
 
-    jsonargparse and Lightning wrap an error of a dmzoo class in their own; the dmzoo one
-    (a :class:`~dmzoo.data.io.DataError`, a :class:`~dmzoo.checkpoint_io.CheckpointError`, ...)
-    says what to fix.
+    jsonargparse and Lightning wrap the errors of dmzoo classes in their own: the outermost
+    ``ValueError``/``OSError``/``RuntimeError`` raised by dmzoo's code (a
+    :class:`~dmzoo.data.io.DataError`, a :class:`~dmzoo.checkpoint_io.CheckpointError`, a failed
+    download) is the message; else the deepest ``ValueError``/``OSError`` or Lightning
+    ``MisconfigurationException`` (e.g. a CUDA accelerator without a GPU).
     """
-    found = None
-    while error is not None:
-        if isinstance(error, (ValueError, OSError)):
-            found = error
+    chain = []
+    while error is not None and error not in chain:
+        chain.append(error)
         error = error.__cause__ or error.__context__
-    return found
+    for candidate in chain:
+        if isinstance(candidate, (ValueError, OSError, RuntimeError)) and _raised_in_dmzoo(candidate):
+            return candidate
+    return next((candidate for candidate in reversed(chain)
+                 if isinstance(candidate, (ValueError, OSError, MisconfigurationException))), None)
+
+
+def _raised_in_dmzoo(error: BaseException) -> bool:
+    frame = error.__traceback__
+    while frame is not None and frame.tb_next is not None:
+        frame = frame.tb_next
+    return frame is not None and Path(frame.tb_frame.f_code.co_filename).is_relative_to(PACKAGE_DIR)
 
 
 # ------------------------------------------------------------------------------------- export

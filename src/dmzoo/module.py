@@ -207,5 +207,15 @@ class DepthCompletionModule(L.LightningModule):
         self._log_metrics("test", self.test_metrics)
 
     def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, Any]:
-        """``{"depth": completed depth in metres (N x 1 x H x W), "name": sample ids}``."""
-        return {"depth": self.infer(batch["rgb"], batch["depth"]).exp(), "name": batch.get("name")}
+        """``{"depth": completed depth in metres (N x 1 x H x W), "name": sample ids}``.
+
+        Raises ``ValueError`` naming the frames when a prediction is not finite (corrupt weights).
+        """
+        depth = self.infer(batch["rgb"], batch["depth"]).exp()
+        finite = torch.isfinite(depth).flatten(1).all(dim=1)
+        if not finite.all():
+            names = batch.get("name") or list(range(len(finite)))
+            bad = [str(names[i]) for i in torch.nonzero(~finite).flatten().tolist()]
+            raise ValueError(f"non-finite predicted depth for frame(s) {', '.join(bad)} of batch {batch_idx}; the "
+                             "model's weights are probably corrupt: check the checkpoint")
+        return {"depth": depth, "name": batch.get("name")}
