@@ -3,7 +3,9 @@
 # sensor depth. Start from a checkpoint's weights with
 #   dmzoo fit --config recipes/configs/folder_finetune.yaml --data.init_args.root my_frames \
 #             --model.init_args.pretrained false --ckpt_path <trained.ckpt>
-# (--ckpt_path also restores the optimizer and epoch: raise max_epochs above the checkpoint's.)
+# (--ckpt_path also restores the optimizer and epoch: raise max_epochs above the checkpoint's. It
+# restores the checkpoint's model settings too, so a setting below that differs from the
+# checkpoint's, such as lr, is an error: remove it from this file for such a run.)
 seed_everything: 0
 trainer:
   max_epochs: 20
