@@ -328,6 +328,8 @@ def test_all_zero_depth_is_not_usable_and_fails_its_frame_in_predict(tmp_path):
     (["fit", "--config", str(CONFIGS / "folder_finetune.yaml"), "--data.init_args.root", "/absent/frames"],
      "/absent/frames: data root does not exist"),
     (["fit", "--config", SAMPLE, "--model.init_args.lr", "-1"], "Adam needs lr > 0"),
+    pytest.param(["fit", "--config", SAMPLE, "--trainer.accelerator", "cuda"], "`CUDAAccelerator` can not run",
+                 marks=pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without a GPU")),
 ])
 def test_bad_settings_fail_in_one_line_that_starts_with_the_cause(command, expected, capsys):
     assert main(command) == 2
