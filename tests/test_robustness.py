@@ -77,6 +77,20 @@ def test_a_crafted_checkpoint_runs_no_code_through_any_entry_point(tmp_path, cap
     assert not marker.exists()
 
 
+def test_a_planted_segmentation_cache_file_runs_no_code(tmp_path):
+    from dmzoo.data.sampling import FelzenszwalbSegmenter, SegmentationCache
+
+    marker = tmp_path / "payload_ran"
+    cache = SegmentationCache(directory=tmp_path / "cache")
+    segmenter, rgb = FelzenszwalbSegmenter(), F.smooth_rgb(24, 32)
+    expected = cache.segments(segmenter, rgb, key="frame").labels
+    (planted,) = (tmp_path / "cache").glob("*.npz")
+    np.savez(planted, labels=np.array([Payload(marker)], dtype=object), areas=np.zeros(1), fingerprint=np.zeros(1))
+    np.testing.assert_array_equal(SegmentationCache(directory=tmp_path / "cache").segments(segmenter, rgb, "frame").labels,
+                                  expected)  # the planted file is ignored and the segmentation recomputed
+    assert not marker.exists()
+
+
 def test_a_checkpoint_naming_a_foreign_class_is_refused_before_any_import(tmp_path, capsys):
     assert "wave" not in sys.modules
     foreign = write_checkpoint(tmp_path / "foreign.ckpt", _class_path="wave.Wave_read")
