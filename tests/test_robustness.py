@@ -3,11 +3,13 @@ unwritable outputs. Each test pins the behaviour that replaced a silent or dange
 import errno
 import logging
 import os
+import random
 import re
 import signal
 import subprocess
 import sys
 import textwrap
+import time
 import warnings
 from pathlib import Path
 
@@ -183,7 +185,7 @@ def test_a_fit_killed_during_a_save_resumes_from_the_newest_epoch_without_redoin
     script = tmp_path / "fit.py"
     script.write_text(KILLABLE_FIT)
     common = ["fit", "--config", SAMPLE, "--trainer.default_root_dir", str(root), "--trainer.max_epochs", "3",
-              "--trainer.enable_progress_bar", "false", "--ckpt_path", "last"]
+              "--trainer.enable_progress_bar", "false", "--trainer.limit_val_batches", "0", "--ckpt_path", "last"]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([SRC, os.environ.get("PYTHONPATH", "")])}
     # Each epoch saves epoch=N-step=M.ckpt, then last.ckpt; kill inside the 4th save (last.ckpt of epoch 1).
     killed = subprocess.Popen([sys.executable, str(script), "4", *common], stdout=subprocess.PIPE,
@@ -199,12 +201,24 @@ def test_a_fit_killed_during_a_save_resumes_from_the_newest_epoch_without_redoin
     assert read_lightning_checkpoint(folder / "last.ckpt")["epoch"] == 0  # intact, but an epoch behind
     assert read_lightning_checkpoint(folder / "epoch=1-step=4.ckpt")["epoch"] == 1
 
-    resumed = subprocess.run([sys.executable, str(script), "0", *common], capture_output=True, text=True,
-                             env=env, timeout=120)
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert f"{folder / 'last.ckpt'} is older (step 2) than epoch=1-step=4.ckpt" in resumed.stderr
-    assert [line for line in resumed.stdout.splitlines() if line.startswith("SAVE")] == ["SAVE 2 6", "SAVE 2 6"]
-    assert read_lightning_checkpoint(folder / "last.ckpt")["global_step"] == 6
+    # The resume starts at epoch 2; kill it again at a random point in or around epoch 2's saves.
+    errors = tmp_path / "resumed.err"
+    with errors.open("w") as stderr:
+        resumed = subprocess.Popen([sys.executable, str(script), "0", *common], stdout=subprocess.PIPE,
+                                   stderr=stderr, text=True, env=env)
+        first_save = next(line for line in resumed.stdout if line.startswith("SAVE"))
+        time.sleep(random.Random(13).uniform(0.0, 0.5))
+        resumed.send_signal(signal.SIGKILL)
+        resumed.wait(timeout=60)
+    assert first_save == "SAVE 2 6\n"  # epoch 1 was not redone
+    assert f"{folder / 'last.ckpt'} is older (step 2) than epoch=1-step=4.ckpt" in errors.read_text()
+
+    final = subprocess.run([sys.executable, str(script), "0", *common], capture_output=True, text=True,
+                           env=env, timeout=120)
+    assert final.returncode == 0, final.stderr[-2000:]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert read_lightning_checkpoint(newest_intact_checkpoint(folder))["global_step"] == 6
 
 
 def test_complete_never_moves_or_breaks_the_callers_model():
