@@ -17,6 +17,7 @@ from typing import Literal
 import torch
 from torch import nn
 
+from dmzoo.checkpoint_io import write_atomically
 from dmzoo.models.base import DepthCompletionModel
 
 __all__ = ["ExportableDepthModel", "export_model", "export_onnx", "export_torchscript", "load_for_export"]
@@ -132,14 +133,18 @@ def export_onnx(model: ExportableDepthModel, path: str | os.PathLike, example_si
                                     output_names=[OUTPUT_NAMES[model.output]], opset_version=opset,
                                     dynamic_shapes=shapes, dynamo=True, optimize=optimize,
                                     verbose=False)
-    program.save(os.fspath(path))
-    onnx.checker.check_model(os.fspath(path))
-    written = max((entry.version for entry in onnx.load(os.fspath(path), load_external_data=False).opset_import
-                   if entry.domain in ("", "ai.onnx")), default=None)
-    if written != opset:
-        path.unlink()
-        raise ValueError(f"the exporter wrote ONNX opset {written} instead of the requested {opset}; "
-                         f"nothing was kept at {path}: pass --opset {written}")
+    partial = path.with_name(f".{path.name}.partial")  # renamed once checked: no half-written model
+    try:
+        program.save(os.fspath(partial))
+        onnx.checker.check_model(os.fspath(partial))
+        written = max((entry.version for entry in onnx.load(os.fspath(partial), load_external_data=False).opset_import
+                       if entry.domain in ("", "ai.onnx")), default=None)
+        if written != opset:
+            raise ValueError(f"the exporter wrote ONNX opset {written} instead of the requested {opset}; "
+                             f"nothing was written to {path}: pass --opset {written}")
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
     return path
 
 
@@ -155,8 +160,7 @@ def export_torchscript(model: ExportableDepthModel, path: str | os.PathLike,
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         traced = torch.jit.trace(model.eval(), _example_inputs(*example_size), check_trace=False)
-    traced.save(os.fspath(path))
-    return path
+    return write_atomically(path, lambda handle: torch.jit.save(traced, handle))
 
 
 def export_model(checkpoint: str | os.PathLike, path: str | os.PathLike, format: ExportFormat = "onnx",
