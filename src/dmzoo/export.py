@@ -17,11 +17,14 @@ from typing import Literal
 import torch
 from torch import nn
 
+from dmzoo.checkpoint_io import write_atomically
 from dmzoo.models.base import DepthCompletionModel
 
 __all__ = ["ExportableDepthModel", "export_model", "export_onnx", "export_torchscript", "load_for_export"]
 
 ExportFormat = Literal["onnx", "torchscript"]
+#: The oldest ONNX opset the TorchDynamo exporter writes; it silently writes 18 when asked for less.
+MIN_OPSET = 18
 FORMATS: tuple[str, ...] = ("onnx", "torchscript")
 #: ONNX output name per ``output`` choice (an input is already called ``depth``).
 OUTPUT_NAMES = {"depth": "completed_depth", "log_depth": "log_depth"}
@@ -112,6 +115,10 @@ def export_onnx(model: ExportableDepthModel, path: str | os.PathLike, example_si
         import onnx
     except ImportError as error:
         raise ImportError("ONNX export needs onnx and onnxscript: pip install 'dmzoo[onnx]'") from error
+    newest = onnx.defs.onnx_opset_version()
+    if not MIN_OPSET <= opset <= newest:
+        raise ValueError(f"ONNX opset {opset} is not supported: dmzoo exports opsets {MIN_OPSET} to {newest} "
+                         f"(the installed onnx); pass --opset {MIN_OPSET} or later")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     rgb, depth = _example_inputs(*example_size)
@@ -126,8 +133,18 @@ def export_onnx(model: ExportableDepthModel, path: str | os.PathLike, example_si
                                     output_names=[OUTPUT_NAMES[model.output]], opset_version=opset,
                                     dynamic_shapes=shapes, dynamo=True, optimize=optimize,
                                     verbose=False)
-    program.save(os.fspath(path))
-    onnx.checker.check_model(os.fspath(path))
+    partial = path.with_name(f".{path.name}.partial")  # renamed once checked: no half-written model
+    try:
+        program.save(os.fspath(partial))
+        onnx.checker.check_model(os.fspath(partial))
+        written = max((entry.version for entry in onnx.load(os.fspath(partial), load_external_data=False).opset_import
+                       if entry.domain in ("", "ai.onnx")), default=None)
+        if written != opset:
+            raise ValueError(f"the exporter wrote ONNX opset {written} instead of the requested {opset}; "
+                             f"nothing was written to {path}: pass --opset {written}")
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
     return path
 
 
@@ -143,8 +160,7 @@ def export_torchscript(model: ExportableDepthModel, path: str | os.PathLike,
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", torch.jit.TracerWarning)
         traced = torch.jit.trace(model.eval(), _example_inputs(*example_size), check_trace=False)
-    traced.save(os.fspath(path))
-    return path
+    return write_atomically(path, lambda handle: torch.jit.save(traced, handle))
 
 
 def export_model(checkpoint: str | os.PathLike, path: str | os.PathLike, format: ExportFormat = "onnx",

@@ -9,6 +9,7 @@ from typing import Any
 import lightning as L
 import torch
 
+from dmzoo.checkpoint_io import read_lightning_checkpoint
 from dmzoo.losses import align_median_log_depth, build_loss, list_losses
 from dmzoo.metrics import build_metrics
 from dmzoo.models import create_model, list_models
@@ -99,6 +100,9 @@ class DepthCompletionModule(L.LightningModule):
                  compile_model: bool | Mapping[str, Any] = False,
                  init_weights: str | None = None) -> None:
         super().__init__()
+        if not lr > 0 or not all(0.0 <= beta < 1.0 for beta in betas) or not weight_decay >= 0:
+            raise ValueError(f"Adam needs lr > 0, betas in [0, 1) and weight_decay >= 0, got lr={lr}, "
+                             f"betas={tuple(betas)}, weight_decay={weight_decay}; the paper uses lr 1e-4")
         self.save_hyperparameters()
         self.model = create_model(model, pretrained=pretrained, checkpoint_path=init_weights,
                                   **dict(model_kwargs or {}))
@@ -119,13 +123,19 @@ class DepthCompletionModule(L.LightningModule):
 
     @classmethod
     def load_from_checkpoint(cls, checkpoint_path: str | Path, **kwargs: Any) -> DepthCompletionModule:
-        """Rebuild the module from a checkpoint; encoder weights are not fetched again."""
+        """Rebuild the module from a checkpoint; encoder weights are not fetched again.
+
+        The file is always read weights-only (a ``weights_only`` argument is ignored), so a
+        crafted checkpoint cannot run code; an unusable file raises
+        :class:`~dmzoo.checkpoint_io.CheckpointError` naming it.
+        """
         kwargs.setdefault("pretrained", False)
         kwargs.setdefault("init_weights", None)  # the starting weights are in the checkpoint
+        kwargs.pop("weights_only", None)
+        saved = read_lightning_checkpoint(checkpoint_path)
         if "model" in kwargs:  # Lightning merges kwargs into the saved hparams: compare first
-            saved = torch.load(checkpoint_path, map_location="cpu", weights_only=False, mmap=True)
             cls._check_checkpoint_model(saved, kwargs["model"])
-        return super().load_from_checkpoint(checkpoint_path, **kwargs)
+        return super().load_from_checkpoint(checkpoint_path, weights_only=True, **kwargs)
 
     @staticmethod
     def _check_checkpoint_model(checkpoint: Mapping[str, Any], model: str) -> None:
@@ -205,5 +215,15 @@ class DepthCompletionModule(L.LightningModule):
         self._log_metrics("test", self.test_metrics)
 
     def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, Any]:
-        """``{"depth": completed depth in metres (N x 1 x H x W), "name": sample ids}``."""
-        return {"depth": self.infer(batch["rgb"], batch["depth"]).exp(), "name": batch.get("name")}
+        """``{"depth": completed depth in metres (N x 1 x H x W), "name": sample ids}``.
+
+        Raises ``ValueError`` naming the frames when a prediction is not finite (corrupt weights).
+        """
+        depth = self.infer(batch["rgb"], batch["depth"]).exp()
+        finite = torch.isfinite(depth).flatten(1).all(dim=1)
+        if not finite.all():
+            names = batch.get("name") or list(range(len(finite)))
+            bad = [str(names[i]) for i in torch.nonzero(~finite).flatten().tolist()]
+            raise ValueError(f"non-finite predicted depth for frame(s) {', '.join(bad)} of batch {batch_idx}; the "
+                             "model's weights are probably corrupt: check the checkpoint")
+        return {"depth": depth, "name": batch.get("name")}

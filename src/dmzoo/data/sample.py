@@ -121,6 +121,8 @@ class MotorcycleDataModule(L.LightningDataModule):
         super().__init__()
         if not 0.05 <= holdout_fraction <= 0.5:
             raise ValueError(f"holdout_fraction must be in [0.05, 0.5], got {holdout_fraction}")
+        if len(crop_size) != 2 or min(crop_size) < 1:
+            raise ValueError(f"crop_size must be (height, width) with positive ints, got {tuple(crop_size)}")
         self.save_hyperparameters(ignore=["emulator"] if callable(emulator) else None)
         self.emulator = (build_emulator(emulator, **dict(emulator_kwargs or {}))
                          if isinstance(emulator, str) else emulator)
