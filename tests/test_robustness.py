@@ -74,8 +74,16 @@ def test_a_crafted_checkpoint_runs_no_code_through_any_entry_point(tmp_path, cap
         assert main(command) == 2, command
         assert "crafted.ckpt" in capsys.readouterr().err
     torch.save({"conv_stem.weight": torch.zeros(1), "payload": Payload(marker)}, tmp_path / "encoder.pth")
-    with pytest.raises(Exception):  # the lead adds create_model(name, checkpoint_path=...) beside this
-        create_model("lrn_b0", pretrained=str(tmp_path / "encoder.pth"))
+    authors = tmp_path / "authors.pth"
+    torch.save({"model": {"model.stem.0.weight": torch.zeros(1)}, "payload": Payload(marker)}, authors)
+    for load in (lambda: create_model("lrn_b0", pretrained=str(tmp_path / "encoder.pth")),
+                 lambda: create_model("lrn_b0", checkpoint_path=crafted),
+                 lambda: create_model("lrn_b0", checkpoint_path=authors),
+                 lambda: DepthCompletionModule(model="lrn_b0", init_weights=str(authors))):
+        with pytest.raises(CheckpointError, match=r"was not loaded: it refers to \S*exec"):
+            load()
+    assert main(["convert", str(authors), str(tmp_path / "converted.ckpt")]) == 2
+    assert "authors.pth" in capsys.readouterr().err
     assert not marker.exists()
 
 
