@@ -1,9 +1,36 @@
-"""dmzoo: DM-LRN depth completion (Senushkin et al., CVPR 2021) as a PyTorch Lightning zoo."""
-from dmzoo.callbacks import BatchNormSchedule, ValidationImagePanels
-from dmzoo.inference import complete, predict_folder
-from dmzoo.models import create_model, list_models, register_model
-from dmzoo.module import DepthCompletionModule
+"""dmzoo: DM-LRN depth completion (Senushkin et al., arXiv 2005.08607) as a PyTorch Lightning zoo.
+
+The names below are imported on first use, so ``import dmzoo`` stays cheap: timm loads with the
+first model, Lightning with the first module or callback.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
-__all__ = ["BatchNormSchedule", "DepthCompletionModule", "ValidationImagePanels", "complete",
-           "create_model", "list_models", "predict_folder", "register_model"]
+
+#: Public name -> the module that defines it.
+_LAZY = {
+    "BatchNormSchedule": "dmzoo.callbacks",
+    "ValidationImagePanels": "dmzoo.callbacks",
+    "complete": "dmzoo.inference",
+    "predict_folder": "dmzoo.inference",
+    "create_model": "dmzoo.models",
+    "list_models": "dmzoo.models",
+    "register_model": "dmzoo.models",
+    "DepthCompletionModule": "dmzoo.module",
+}
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'dmzoo' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

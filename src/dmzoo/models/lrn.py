@@ -32,6 +32,17 @@ def resize(x: torch.Tensor, size: Sequence[int], align_corners: bool = False) ->
     return F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=align_corners)
 
 
+def max_pool5x5(x: torch.Tensor) -> torch.Tensor:
+    """5x5 max pooling, stride 1, padding 2, computed as a 1x5 pool followed by a 5x1 pool.
+
+    The maximum over a window is the maximum over its rows of the maxima along them, so the
+    result is exactly that of ``max_pool2d(x, 5, 1, 2)``, for 10 comparisons per pixel instead
+    of 25.
+    """
+    x = F.max_pool2d(x, (1, 5), stride=1, padding=(0, 2))
+    return F.max_pool2d(x, (5, 1), stride=1, padding=(2, 0))
+
+
 class CRP(nn.Module):
     """Chained residual pooling: ``top = conv1x1(maxpool5x5(top)); x = x + top``, repeated.
 
@@ -41,13 +52,12 @@ class CRP(nn.Module):
 
     def __init__(self, channels: int, stages: int = 4) -> None:
         super().__init__()
-        self.pool = nn.MaxPool2d(5, stride=1, padding=2)
         self.convs = nn.ModuleList(conv1x1(channels, channels) for _ in range(stages))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         top = x
         for conv in self.convs:
-            top = conv(self.pool(top))
+            top = conv(max_pool5x5(top))
             x = x + top
         return x
 

@@ -52,7 +52,11 @@ class SPADE(nn.Module):
 
     def forward(self, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
         m = resize(mask_features, x.shape[-2:])
-        return (1 + self.gamma(m)) * self.norm(x) + self.beta(m)
+        return self.modulate(x, self.gamma(m), self.beta(m))
+
+    def modulate(self, x: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+        """``(1 + gamma) * BN(x) + beta``, for ``gamma`` and ``beta`` already computed."""
+        return torch.addcmul(beta, 1 + gamma, self.norm(x))
 
 
 class SPADEBlock(nn.Module):
@@ -75,8 +79,16 @@ class SPADEBlock(nn.Module):
                          else conv1x1(in_channels, out_channels))
 
     def forward(self, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
-        h = self.conv1(self.act(self.spade1(x, mask_features)))
-        h = self.conv2(self.act(self.spade2(h, mask_features)))
+        # Both SPADE layers see the same mask features at the same size: resize them once and
+        # compute the four gamma and beta maps with one convolution over the stacked kernels
+        # (the same function as four separate convolutions).
+        m = resize(mask_features, x.shape[-2:])
+        kernels = [self.spade1.gamma.weight, self.spade1.beta.weight,
+                   self.spade2.gamma.weight, self.spade2.beta.weight]
+        maps = F.conv2d(m, torch.cat(kernels), padding=1)
+        gamma1, beta1, gamma2, beta2 = maps.split([k.shape[0] for k in kernels], dim=1)
+        h = self.conv1(self.act(self.spade1.modulate(x, gamma1, beta1)))
+        h = self.conv2(self.act(self.spade2.modulate(h, gamma2, beta2)))
         return self.shortcut(x) + h
 
 
