@@ -21,10 +21,15 @@ _LAZY = {
     "register_model": "dmzoo.models",
     "DepthCompletionModule": "dmzoo.module",
 }
+#: Subpackages reachable as attributes (``dmzoo.models``) without an import of their own.
+_SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "export",
+               "inference", "losses", "metrics", "models", "module", "precision", "reproduce")
 __all__ = sorted(_LAZY)
 
 
 def __getattr__(name: str) -> Any:
+    if name in _SUBMODULES:
+        return importlib.import_module(f"dmzoo.{name}")
     if name not in _LAZY:
         raise AttributeError(f"module 'dmzoo' has no attribute {name!r}")
     value = getattr(importlib.import_module(_LAZY[name]), name)
@@ -33,4 +38,4 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_LAZY) | set(_SUBMODULES))
