@@ -89,14 +89,12 @@ def convert_authors_state_dict(state_dict: Mapping[str, torch.Tensor], model: nn
                                ) -> dict[str, torch.Tensor]:
     """Rename an authors' ``snapshot["model"]`` state dict into ``model``'s key names.
 
+    Only the names change; whether the result fits ``model`` is checked where it is loaded.
+
     Raises:
-        ValueError: keys that have no place in ``model``, or ``model`` keys the file lacks, or
-            a shape mismatch; the message gives counts and examples, which tells a file of
-            another variant or backbone apart.
+        ValueError: keys that follow none of the authors' naming rules.
     """
     stages = [len(stage) for stage in model.encoder.blocks]
-    # The first stage of every EfficientNet has no expansion convolution (a depthwise block).
-    expected = model.state_dict()
     converted, unknown = {}, []
     for key, value in state_dict.items():
         bare = key[len("model."):] if key.startswith("model.") else key
@@ -104,12 +102,7 @@ def convert_authors_state_dict(state_dict: Mapping[str, torch.Tensor], model: nn
             converted[authors_key(bare, stages)] = value
         except (KeyError, IndexError):
             unknown.append(key)
-    unexpected = unknown + [k for k in converted if k not in expected]
-    missing = [k for k in expected if k not in converted]
-    wrong = [k for k in converted if k in expected and converted[k].shape != expected[k].shape]
-    if unexpected or missing or wrong:
-        raise ValueError(
-            f"the authors' checkpoint does not fit this model: {len(unexpected)} keys without a "
-            f"place (e.g. {unexpected[:2]}), {len(missing)} model keys missing (e.g. "
-            f"{missing[:2]}), {len(wrong)} shape mismatches (e.g. {wrong[:2]})")
+    if unknown:
+        raise ValueError(f"the authors' checkpoint has {len(unknown)} keys that dmzoo does not "
+                         f"know (e.g. {unknown[:2]}); is it from another version of their code?")
     return converted

@@ -96,7 +96,10 @@ def load_weights(model: nn.Module, weights: ModelWeights) -> None:
     """Load ``weights`` into ``model`` strictly, converting the authors' naming if needed."""
     state = weights.state_dict
     if weights.source == "authors":
-        state = convert_authors_state_dict(state, model)
+        try:
+            state = convert_authors_state_dict(state, model)
+        except ValueError as error:
+            raise CheckpointError(f"{str(weights.path)!r}: {error}") from error
     expected = model.state_dict()
     missing = [k for k in expected if k not in state]
     unexpected = [k for k in state if k not in expected]
