@@ -4,8 +4,9 @@ Every file a user hands to dmzoo (a Lightning checkpoint, the authors' release f
 weights) is read through :func:`read_checkpoint`. It never unpickles arbitrary objects, so a
 crafted file cannot run code, and each way a file can be unusable gets one clear message.
 Lightning checkpoints go through :func:`read_lightning_checkpoint`, which also refuses one that
-names a class outside dmzoo. :class:`SafeCheckpointIO` writes checkpoints atomically (a kill
-never leaves a truncated file) and :func:`newest_intact_checkpoint` picks what a resume starts from.
+names a class outside dmzoo. :func:`write_atomically` writes files so that a kill never leaves a
+truncated one (``dmzoo.plugins.SafeCheckpointIO`` uses it for Lightning's checkpoints), and
+:func:`newest_intact_checkpoint` picks what a resume starts from. Nothing here needs Lightning.
 """
 from __future__ import annotations
 
@@ -21,7 +22,6 @@ from pathlib import Path
 from typing import IO, Any
 
 import torch
-from lightning.fabric.plugins import TorchCheckpointIO
 
 
 class CheckpointError(ValueError):
@@ -125,26 +125,6 @@ def write_atomically(path: str | Path, write: Callable[[IO[bytes]], Any]) -> Pat
         finally:
             os.close(folder)
     return path
-
-
-class SafeCheckpointIO(TorchCheckpointIO):
-    """Lightning checkpoint I/O that writes atomically in the destination folder and reads weights-only.
-
-    dmzoo's Trainers (``dmzoo fit``, the recipes, the demo) use it: a kill during a save leaves
-    the previous checkpoint intact, and ``Trainer.fit(ckpt_path=...)`` reads through
-    :func:`read_lightning_checkpoint`.
-    """
-
-    def save_checkpoint(self, checkpoint: dict[str, Any], path: str | os.PathLike,
-                        storage_options: Any | None = None) -> None:
-        if storage_options is not None:
-            raise TypeError(f"{type(self).__name__}.save_checkpoint takes no storage_options, got {storage_options!r}")
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        write_atomically(path, lambda handle: torch.save(checkpoint, handle))
-
-    def load_checkpoint(self, path: str | os.PathLike, map_location: Any = None,
-                        weights_only: bool | None = None) -> dict[str, Any]:
-        return read_lightning_checkpoint(path)
 
 
 def newest_intact_checkpoint(folder: str | Path) -> Path | None:

@@ -48,7 +48,8 @@ from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
-from dmzoo.checkpoint_io import CheckpointError, SafeCheckpointIO, newest_intact_checkpoint, read_lightning_checkpoint
+from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint
+from dmzoo.plugins import SafeCheckpointIO
 from dmzoo.data.io import require_dir
 from dmzoo.module import DepthCompletionModule
 
@@ -122,7 +123,7 @@ class DmzooCLI(LightningCLI):
         super().parse_arguments(parser, args)
 
     def _instantiate_trainer(self, config: dict[str, Any], callbacks: list[L.Callback]) -> L.Trainer:
-        """The Trainer, with :class:`~dmzoo.checkpoint_io.SafeCheckpointIO` unless a config names a CheckpointIO."""
+        """The Trainer, with :class:`~dmzoo.plugins.SafeCheckpointIO` unless a config names a CheckpointIO."""
         plugins = config.get("plugins") or []
         plugins = list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
         if not any(isinstance(plugin, CheckpointIO) for plugin in plugins):

@@ -18,7 +18,7 @@ import torch
 import yaml
 
 from dmzoo.baselines import nearest_fill
-from dmzoo.checkpoint_io import SafeCheckpointIO
+from dmzoo.plugins import SafeCheckpointIO
 from dmzoo.data.sample import MotorcycleDataModule
 from dmzoo.metrics import build_metrics
 from dmzoo.module import DepthCompletionModule

@@ -22,7 +22,8 @@ import lightning as L
 import yaml
 
 from dmzoo.callbacks import BatchNormSchedule
-from dmzoo.checkpoint_io import SafeCheckpointIO, newest_intact_checkpoint
+from dmzoo.checkpoint_io import newest_intact_checkpoint
+from dmzoo.plugins import SafeCheckpointIO
 from dmzoo.module import DepthCompletionModule
 
 #: The header of every table made on the embedded sample instead of the paper's dataset.
