@@ -203,3 +203,12 @@ def test_fine_tune_config_trains_on_a_capture_and_predict_writes_ply_with_its_in
     assert f"wrote 2 frame(s) to {out}" in capsys.readouterr().out
     header = (out / f"{capture.names[3]}.ply").read_bytes()[:200]
     assert header.startswith(b"ply\n") and (out / f"{capture.names[0]}_depth.png").is_file()
+    # Without intrinsics (no camera_intrinsic.json) the PNGs are written, and the missing PLY
+    # files are said, with the fix.
+    redwood = F.write_redwood(tmp_path / "redwood", frames=2)
+    (redwood.root / "camera_intrinsic.json").unlink()
+    bare = tmp_path / "bare"
+    assert main(["predict", "--checkpoint", str(checkpoint), "--input", str(redwood.root),
+                 "--layout", "redwood", "--output", str(bare)]) == 0
+    assert "no PLY for 2 frame(s): the capture gives no intrinsics" in capsys.readouterr().err
+    assert (bare / "000000_depth.png").is_file() and not list(bare.glob("*.ply"))

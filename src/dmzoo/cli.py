@@ -303,6 +303,10 @@ def predict_folder_main(argv: Sequence[str]) -> int:
         print(f"missing pair: {line}", file=sys.stderr)
     for line in report.failed:
         print(f"unreadable: {line}", file=sys.stderr)
+    if report.without_ply:
+        print(f"no PLY for {len(report.without_ply)} frame(s): the capture gives no intrinsics; pass "
+              "--intrinsics FX FY CX CY (or the layout's intrinsics option, e.g. -o camera=freiburg1)",
+              file=sys.stderr)
     print(f"wrote {len(report.written)} frame(s) to {args.output}; {len(report.missing)} missing pair(s), "
           f"{len(report.failed)} unreadable")
     return 1 if report.missing or report.failed else 0

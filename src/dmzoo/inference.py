@@ -256,6 +256,8 @@ class FolderPrediction:
     """One line per unpaired file: ``<path>: <what is missing>``."""
     failed: list[str] = field(default_factory=list)
     """One line per frame that could not be read: ``<stem>: <error>``."""
+    without_ply: list[str] = field(default_factory=list)
+    """Frames written without a PLY point cloud, for want of intrinsics."""
 
 
 def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.PathLike,
@@ -379,6 +381,8 @@ def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSourc
             report.failed.append(f"{source.name(index)}: {error}")
             continue
         frame_camera = camera or (Intrinsics.from_any(frame.intrinsics) if frame.intrinsics is not None else None)
+        if frame_camera is None:
+            report.without_ply.append(frame.name)
         _complete_and_write(network, frame.rgb, frame.depth, frame.name, out, png_scale, cmap,
                             frame_camera, aligned if align_median is None else align_median,
                             f"frame {frame.name}")
