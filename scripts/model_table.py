@@ -18,7 +18,9 @@ AUTHORS = {"dm_lrn": (9.182, 11.688, 12.799, 15.711, 22.369),
            "lrn": (4.126, 6.632, 7.743, 10.654, 17.313)}
 DESCRIPTION = {"lrn": "RGB + depth in, plain LRN decoder",
                "lrn_mask": "RGB + depth + mask in, plain LRN decoder",
-               "dm_lrn": "RGB + depth in, decoder modulated by the mask (the paper's model)"}
+               "dm_lrn": "RGB + depth in, decoder modulated by the mask (the paper's model)",
+               "dm_lrn_lite": "DM-LRN with a half-resolution mask encoder and separable SPADE "
+                              "(not in the paper)"}
 START, END = "<!-- model-table -->", "<!-- /model-table -->"
 
 

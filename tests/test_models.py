@@ -24,9 +24,11 @@ def inputs(n=2, h=64, w=80, seed=0):
     return rgb, depth
 
 
-def test_registry_lists_the_fifteen_names():
-    assert dmzoo.list_models() == sorted(NAMES)
-    assert dmzoo.list_models("dm_lrn_*") == [f"dm_lrn_b{b}" for b in range(5)]
+def test_registry_lists_the_paper_models_and_the_lite_ones():
+    lite = [f"dm_lrn_lite_b{b}" for b in range(5)]
+    assert dmzoo.list_models() == sorted(NAMES + lite)
+    assert dmzoo.list_models("dm_lrn_b*") == [f"dm_lrn_b{b}" for b in range(5)]
+    assert dmzoo.list_models("dm_lrn_lite_*") == lite
 
 
 def test_unknown_model_lists_choices():
@@ -257,3 +259,23 @@ def test_model_kwargs_reach_the_model():
     model = dmzoo.create_model("dm_lrn_b1", decoder_width=128, depth_mean=1.0)
     assert isinstance(model, DMLRN) and model.decoder.channels == (128, 64, 32, 16)
     assert model.depth_mean == 1.0
+
+
+def test_lite_modulation_is_separable_at_half_resolution_and_cheaper():
+    from torch.utils.flop_counter import FlopCounterMode
+
+    lite = dmzoo.create_model("dm_lrn_lite_b0")
+    assert lite.modulation.mask_encoder.stride == 2
+    assert all(b.mask_depthwise.groups == b.mask_depthwise.in_channels for b in lite.modulation.blocks)
+    assert all(b.spade1.gamma.kernel_size == (1, 1) for b in lite.modulation.blocks)
+    flops = {}
+    for name in ("dm_lrn_b0", "dm_lrn_lite_b0"):
+        with FlopCounterMode(display=False) as counter, torch.no_grad():
+            dmzoo.create_model(name).eval()(*inputs(n=1, h=64, w=80))
+        flops[name] = counter.get_total_flops()
+    assert flops["dm_lrn_lite_b0"] < 0.6 * flops["dm_lrn_b0"]
+    rgb, depth = inputs(h=37, w=51)
+    out = lite(rgb, depth)
+    assert out.shape == (2, 1, 37, 51)
+    out.mean().backward()
+    assert lite.modulation.blocks[5].mask_depthwise.weight.grad.abs().sum() > 0

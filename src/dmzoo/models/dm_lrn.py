@@ -14,8 +14,13 @@ from dmzoo.models.lrn import LRNDecoder, LRNHead, conv3x3
 from dmzoo.models.modulation import DecoderModulation
 from dmzoo.models.registry import register_model
 
-#: The three variants of the paper: (extra mask input channel, decoder modulation).
-VARIANTS = {"lrn": (False, False), "lrn_mask": (True, False), "dm_lrn": (False, True)}
+#: The three variants of the paper, and a cheaper modulation of dmzoo's own:
+#: (extra mask input channel, decoder modulation).
+VARIANTS = {"lrn": (False, False), "lrn_mask": (True, False), "dm_lrn": (False, True),
+            "dm_lrn_lite": (False, True)}
+#: ``dm_lrn_lite``: not in the paper. The mask encoder runs at half resolution, and the SPADE
+#: modulation is depthwise-separable; see ``benchmarks/modulation_cost.py`` for its cost.
+LITE_MODULATION = dict(mask_encoder_stride=2, separable=True, projection="size")
 
 #: Named sets of the construction options. ``authors`` computes the function of the authors'
 #: released code and loads their checkpoints; ``timm`` is timm's native EfficientNet build
@@ -47,7 +52,8 @@ class DMLRN(DepthCompletionModel):
 
     Args:
         variant: ``"dm_lrn"`` (RGB + depth in, decoder modulated by the mask), ``"lrn"`` (RGB +
-            depth in, plain decoder) or ``"lrn_mask"`` (RGB + depth + mask in, plain decoder).
+            depth in, plain decoder), ``"lrn_mask"`` (RGB + depth + mask in, plain decoder) or
+            ``"dm_lrn_lite"`` (DM-LRN with the cheaper :data:`LITE_MODULATION`, not the paper's).
         backbone: EfficientNet size, 0..4.
         build: ``"authors"`` (default) or ``"timm"``, the preset of the options below.
         pretrained: ``False``, ``True`` (ImageNet from the timm hub) or a local timm state dict.
@@ -92,10 +98,13 @@ class DMLRN(DepthCompletionModel):
                                   negative_slope)
         last = self.decoder.channels[-1]
         if self.modulated:
+            modulation = dict(projection=options["mask_projection"])
+            if variant == "dm_lrn_lite":
+                modulation = LITE_MODULATION
             self.modulation = DecoderModulation(
                 self.decoder.channels, mask_channels=(*self.decoder.channels, last, last // 2),
                 head_channels=(last // 2, last // 2), negative_slope=negative_slope,
-                mask_offset=mask_offset, projection=options["mask_projection"])
+                mask_offset=mask_offset, **modulation)
             self.head = DepthHead(last // 2)
         else:
             self.head = LRNHead(last, negative_slope)

@@ -25,14 +25,19 @@ class MaskEncoder(nn.Module):
     """
 
     def __init__(self, hidden: int = 32, out_channels: int = 64, negative_slope: float = 0.2,
-                 mask_offset: float = 1.0) -> None:
+                 mask_offset: float = 1.0, stride: int = 1) -> None:
         super().__init__()
         self.mask_offset = mask_offset
         self.out_channels = out_channels
+        self.stride = stride
         self.net = nn.Sequential(conv3x3(1, hidden), nn.LeakyReLU(negative_slope),
                                  conv3x3(hidden, out_channels), nn.LeakyReLU(negative_slope))
 
     def forward(self, mask: torch.Tensor) -> torch.Tensor:
+        """Features at ``1 / stride`` of the mask's resolution (stride 2: of the valid fraction
+        of each 2x2 cell, ceil-sized)."""
+        if self.stride > 1:
+            mask = F.avg_pool2d(mask, self.stride, ceil_mode=True)
         return self.net(mask + self.mask_offset)
 
 
@@ -44,11 +49,13 @@ class SPADE(nn.Module):
     features without bias, resized bilinearly to the input's size.
     """
 
-    def __init__(self, channels: int, mask_channels: int) -> None:
+    def __init__(self, channels: int, mask_channels: int, kernel_size: int = 3) -> None:
         super().__init__()
         self.norm = nn.BatchNorm2d(channels, affine=False)
-        self.gamma = conv3x3(mask_channels, channels, bias=False)
-        self.beta = conv3x3(mask_channels, channels, bias=False)
+        self.gamma = nn.Conv2d(mask_channels, channels, kernel_size, padding=kernel_size // 2,
+                               bias=False)
+        self.beta = nn.Conv2d(mask_channels, channels, kernel_size, padding=kernel_size // 2,
+                              bias=False)
 
     def forward(self, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
         m = resize(mask_features, x.shape[-2:])
@@ -67,25 +74,32 @@ class SPADEBlock(nn.Module):
     """
 
     def __init__(self, in_channels: int, out_channels: int, mask_channels: int,
-                 negative_slope: float = 0.2) -> None:
+                 negative_slope: float = 0.2, separable: bool = False) -> None:
         super().__init__()
         hidden = min(in_channels, out_channels)
-        self.spade1 = SPADE(in_channels, mask_channels)
+        kernel = 1 if separable else 3
+        self.spade1 = SPADE(in_channels, mask_channels, kernel)
         self.conv1 = conv3x3(in_channels, hidden)
-        self.spade2 = SPADE(hidden, mask_channels)
+        self.spade2 = SPADE(hidden, mask_channels, kernel)
         self.conv2 = conv3x3(hidden, out_channels)
         self.act = nn.LeakyReLU(negative_slope)
         self.shortcut = (nn.Identity() if in_channels == out_channels
                          else conv1x1(in_channels, out_channels))
+        # Depthwise-separable modulation (the lite models): one depthwise 3x3 convolution of the
+        # mask features, shared by both SPADE layers, whose gamma and beta are then 1x1.
+        self.mask_depthwise = (nn.Conv2d(mask_channels, mask_channels, 3, padding=1,
+                                         groups=mask_channels, bias=False) if separable else None)
 
     def forward(self, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
         # Both SPADE layers see the same mask features at the same size: resize them once and
         # compute the four gamma and beta maps with one convolution over the stacked kernels
         # (the same function as four separate convolutions).
         m = resize(mask_features, x.shape[-2:])
+        if self.mask_depthwise is not None:
+            m = self.mask_depthwise(m)
         kernels = [self.spade1.gamma.weight, self.spade1.beta.weight,
                    self.spade2.gamma.weight, self.spade2.beta.weight]
-        maps = F.conv2d(m, torch.cat(kernels), padding=1)
+        maps = F.conv2d(m, torch.cat(kernels), padding=kernels[0].shape[-1] // 2)
         gamma1, beta1, gamma2, beta2 = maps.split([k.shape[0] for k in kernels], dim=1)
         h = self.conv1(self.act(self.spade1.modulate(x, gamma1, beta1)))
         h = self.conv2(self.act(self.spade2.modulate(h, gamma2, beta2)))
@@ -145,6 +159,9 @@ class DecoderModulation(nn.Module):
     Args:
         projection: the projections' ``mode`` (see :class:`MaskProjection`).
         upsample_align_corners: ``align_corners`` of the two x2 bilinear upsamplings.
+        mask_encoder_stride: run the mask encoder at ``1 / stride`` resolution (the lite
+            models: 2, a quarter of the full-resolution cost; needs ``projection="size"``).
+        separable: depthwise-separable SPADE modulation (see :class:`SPADEBlock`).
     """
 
     STRIDES = (32, 16, 8, 4, 2, 1)
@@ -153,19 +170,22 @@ class DecoderModulation(nn.Module):
                  mask_channels: Sequence[int] = (256, 128, 64, 32, 32, 16),
                  head_channels: Sequence[int] = (16, 16), mask_features: int = 64,
                  negative_slope: float = 0.2, mask_offset: float = 1.0,
-                 projection: str = "scale_factor", upsample_align_corners: bool = False) -> None:
+                 projection: str = "scale_factor", upsample_align_corners: bool = False,
+                 mask_encoder_stride: int = 1, separable: bool = False) -> None:
         super().__init__()
         if len(mask_channels) != len(decoder_channels) + len(head_channels):
             raise ValueError("mask_channels needs one entry per SPADE block "
                              f"({len(decoder_channels) + len(head_channels)}), got {tuple(mask_channels)}")
         ins = list(decoder_channels) + [decoder_channels[-1], head_channels[0]]
         outs = list(decoder_channels) + list(head_channels)
+        if mask_encoder_stride > 1 and projection != "size":
+            raise ValueError("a mask encoder at reduced resolution needs projection='size'")
         self.mask_encoder = MaskEncoder(out_channels=mask_features, negative_slope=negative_slope,
-                                        mask_offset=mask_offset)
+                                        mask_offset=mask_offset, stride=mask_encoder_stride)
         self.projections = nn.ModuleList(
             MaskProjection(mask_features, c, s, projection, negative_slope)
             for c, s in zip(mask_channels, self.STRIDES))
-        self.blocks = nn.ModuleList(SPADEBlock(i, o, m, negative_slope)
+        self.blocks = nn.ModuleList(SPADEBlock(i, o, m, negative_slope, separable)
                                     for i, o, m in zip(ins, outs, mask_channels))
         self.num_decoder_blocks = len(decoder_channels)
         self.upsample_align_corners = upsample_align_corners
