@@ -124,8 +124,10 @@ def export_onnx(model: ExportableDepthModel, path: str | os.PathLike, example_si
     rgb, depth = _example_inputs(*example_size)
     shapes = None
     if dynamic:
-        n, h, w = torch.export.Dim("batch"), torch.export.Dim("height", min=2), torch.export.Dim("width", min=2)
-        shapes = {"rgb": {0: n, 2: h, 3: w}, "depth": {0: n, 2: h, 3: w}}
+        # DYNAMIC rather than named Dims: the exporter then derives the size relations itself
+        # instead of failing on (or slowly proving) constraints of the "same"-padding arithmetic.
+        size = torch.export.Dim.DYNAMIC
+        shapes = {"rgb": {0: size, 2: size, 3: size}, "depth": {0: size, 2: size, 3: size}}
     model = model.eval()
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the exporter's progress chatter

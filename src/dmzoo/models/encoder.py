@@ -16,6 +16,8 @@ from pathlib import Path
 
 import timm
 import torch
+import torch.nn.functional as F
+from timm.layers import Conv2dSame
 from timm.models._manipulate import adapt_input_conv
 from torch import nn
 
@@ -49,6 +51,47 @@ def backbone_index(name: str) -> int:
         raise ValueError(f"unsupported encoder {name!r}; use efficientnet_b0..b4 or "
                          "tf_efficientnet_b0..b4")
     return int(suffix)
+
+
+def same_padding(size, kernel: int, stride: int, dilation: int = 1):
+    """TensorFlow's total "same" padding of one axis, ``max((ceil(n/s) - 1) s + (k - 1) d + 1 - n, 0)``.
+
+    ``(ceil(n/s) - 1) s - n`` is ``(-n) mod s - s``, and the maximum matters only for kernels
+    smaller than the stride. The result is the same for an int, a symbolic int (ONNX export) or
+    a traced size tensor (TorchScript), and the short expression keeps exports fast.
+    """
+    total = (-size) % stride - stride + (kernel - 1) * dilation + 1
+    if (kernel - 1) * dilation + 1 >= stride:
+        return total
+    return total.clamp(min=0) if isinstance(total, torch.Tensor) else torch.sym_max(total, 0)
+
+
+class TFSameConv2d(nn.Conv2d):
+    """A convolution with TensorFlow's "same" padding (the odd pixel goes right and bottom).
+
+    It computes what timm's ``Conv2dSame`` computes, with :func:`same_padding`: timm's
+    ``math.ceil`` of a division made the ONNX export of the TF EfficientNet with dynamic sizes
+    about ten times slower.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        (kh, kw), (sh, sw), (dh, dw) = self.kernel_size, self.stride, self.dilation
+        pad_h = same_padding(x.shape[-2], kh, sh, dh)
+        pad_w = same_padding(x.shape[-1], kw, sw, dw)
+        x = F.pad(x, (pad_w // 2, pad_w - pad_w // 2, pad_h // 2, pad_h - pad_h // 2))
+        return F.conv2d(x, self.weight, self.bias, self.stride, 0, self.dilation, self.groups)
+
+
+def use_tf_same_conv(model: nn.Module) -> None:
+    """Replace every timm ``Conv2dSame`` in ``model`` by a :class:`TFSameConv2d` with its weights."""
+    for module in list(model.modules()):
+        for name, child in list(module.named_children()):
+            if type(child) is Conv2dSame:
+                conv = TFSameConv2d(child.in_channels, child.out_channels, child.kernel_size,
+                                    child.stride, 0, child.dilation, child.groups,
+                                    child.bias is not None)
+                conv.weight, conv.bias = child.weight, child.bias
+                setattr(module, name, conv)
 
 
 class InputStem(nn.Module):
@@ -95,6 +138,7 @@ class EfficientNetEncoder(nn.Module):
         bn = {} if bn_momentum is None else {"bn_momentum": bn_momentum}
         body_chans = 3 if stem == "conv7x7" else in_chans
         body = self._create(name, body_chans, pretrained, drop_path_rate=drop_path_rate, **bn)
+        use_tf_same_conv(body)
         self.stem = InputStem(in_chans, bn_momentum or 0.1) if stem == "conv7x7" else nn.Identity()
         self.conv_stem, self.bn1, self.blocks = body.conv_stem, body.bn1, body.blocks
         stage_ends = torch.tensor([len(s) for s in self.blocks]).cumsum(0).tolist()
