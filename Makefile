@@ -17,8 +17,10 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider tests
 
+# make demo DEMO_ARGS="--checkpoint dm-lrn_b4.pth" shows the authors' trained weights instead of training.
+DEMO_ARGS ?=
 demo: $(STAMP)
-	$(PY) -m dmzoo.demo --out demo_out
+	$(PY) -m dmzoo.demo --out demo_out $(DEMO_ARGS)
 
 model-table: $(STAMP)
 	$(PY) scripts/model_table.py --update README.md

@@ -116,3 +116,37 @@ def test_opt_in_compile_keeps_outputs_and_checkpoint_keys():
     rgb, depth = torch.rand(1, 3, 32, 48), torch.rand(1, 1, 32, 48) * 3 + 0.5
     with torch.no_grad():
         torch.testing.assert_close(compiled(rgb, depth), plain(rgb, depth))
+
+
+def test_a_bare_config_name_is_the_shipped_config(capsys):
+    printed = {}
+    for config in ("sample", SAMPLE):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["fit", "--config", config, "--print_config"])
+        assert exit_info.value.code in (0, None)
+        printed[config] = capsys.readouterr().out
+    assert printed["sample"] == printed[SAMPLE]
+    assert main(["fit", "--config", "no_such_config", "--print_config"]) == 2
+    assert ("dmzoo fit: error: config 'no_such_config' is neither a file nor a shipped config; shipped "
+            "configs: folder_finetune") in capsys.readouterr().err
+
+
+def test_configs_list_and_copy(tmp_path, capsys):
+    assert main(["configs", "list"]) == 0
+    listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
+    assert listed == sorted(p.stem for p in CONFIGS.glob("*.yaml"))
+    assert main(["configs", "copy", "matterport_dm_lrn_b4", str(tmp_path)]) == 0
+    copied = tmp_path / "matterport_dm_lrn_b4.yaml"
+    assert copied.read_text() == (CONFIGS / "matterport_dm_lrn_b4.yaml").read_text()
+    assert main(["configs", "copy", "matterport_dm_lrn_b4", str(copied)]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert main(["configs", "copy", "nope", str(tmp_path)]) == 2
+    assert "no shipped config 'nope'; shipped configs: folder_finetune" in capsys.readouterr().err
+
+
+def test_recipe_subcommand_runs_a_packaged_recipe(tmp_path, capsys):
+    assert main(["recipe", "sampling_strategies", "--out", str(tmp_path), "--height", "64", "--width", "80"]) == 0
+    assert (tmp_path / "sampling_strategies.png").is_file()
+    assert main(["recipe", "no_such_recipe"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown recipe 'no_such_recipe'" in err and "mp3d_table" in err

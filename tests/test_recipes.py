@@ -11,10 +11,14 @@ import torch
 import yaml
 
 import dmzoo
-from dmzoo.reproduce import SMOKE_HEADER, Experiment, recipe_parser, resolve_budget, run_experiment, smoke_datamodule
+from dmzoo.data.sample import MotorcycleDataModule
+from dmzoo.cli import main as dmzoo_main
+from dmzoo.precision import default_precision
+from dmzoo.recipes import PAPER_RESULTS
+from dmzoo.reproduce import SMOKE_DATA, SMOKE_HEADER, Experiment, recipe_parser, resolve_budget, run_experiment
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
-PAPER = yaml.safe_load((RECIPES / "paper_results.yaml").read_text())
+PAPER = yaml.safe_load(PAPER_RESULTS.read_text())
 
 
 def load(name):
@@ -51,9 +55,12 @@ def test_mp3d_table_smoke_and_rerun_skips(tmp_path, capsys):
     load("mp3d_table").main(["--out", str(out)])
     check_table(out, "mp3d_test", ["DM-LRN", "LRN", "LRN + mask"])
     for run in ("DM-LRN", "LRN", "LRN_+_mask"):
-        assert (out / run / "last.ckpt").is_file()
+        assert (out / run / "checkpoints" / "last.ckpt").is_file()
         config = yaml.safe_load((out / run / "config.yaml").read_text())
-        assert config["module"]["loss"] == "pairwise_log_l1" and config["module"]["align_median"]
+        model = config["model"]["init_args"]
+        assert model["loss"] == "pairwise_log_l1" and model["align_median"]
+        assert config["seed_everything"] == 0 and model["channels_last"]  # the config's, not drifted
+        assert config["trainer"]["precision"] == default_precision()
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("metrics.json")}
     capsys.readouterr()
     load("mp3d_table").main(["--out", str(out)])
@@ -108,22 +115,21 @@ class CrashAfterFirstEpoch(L.Callback):
 
 
 def test_interrupted_run_resumes_from_its_checkpoint(tmp_path, capsys):
-    parser = recipe_parser("t", epochs=2, batch_size=2)
-    args = resolve_budget(parser.parse_args(["--epochs", "2"]), "interrupted")
-    args.accelerator = "cpu"
-    experiment = Experiment("interrupted", dict(model="lrn_b0"), lambda: smoke_datamodule(2),
-                            trainer=dict(callbacks=[CrashAfterFirstEpoch()]))
+    parser = recipe_parser("t")
+    args = resolve_budget(parser.parse_args(["--epochs", "2", "--accelerator", "cpu"]), "interrupted")
+    experiment = Experiment("interrupted", "sample", callbacks=[CrashAfterFirstEpoch()])
     with pytest.raises(RuntimeError, match="simulated crash"):
         run_experiment(experiment, tmp_path, args)
-    assert (tmp_path / "interrupted" / "last.ckpt").is_file()
+    last = tmp_path / "interrupted" / "checkpoints" / "last.ckpt"
+    assert last.is_file()
     assert not (tmp_path / "interrupted" / "metrics.json").exists()
-    crashed = torch.load(tmp_path / "interrupted" / "last.ckpt", weights_only=False)
+    crashed = torch.load(last, weights_only=False)
     assert crashed["global_step"] == 2  # one epoch of 2 steps (4 crops, batch 2)
-    experiment.trainer = {}
+    experiment.callbacks = []
     metrics = run_experiment(experiment, tmp_path, args)
     assert "resuming from" in capsys.readouterr().out
     assert math.isfinite(metrics["rmse"])
-    final = torch.load(tmp_path / "interrupted" / "last.ckpt", weights_only=False)
+    final = torch.load(last, weights_only=False)
     # The second epoch ran once, and the first was not repeated: no epoch lost, none done twice.
     assert final["global_step"] == 4
     assert final["loops"]["fit_loop"]["epoch_progress"]["total"]["completed"] == 2
@@ -152,17 +158,55 @@ def test_recipe_evaluates_trained_weights_without_training(tmp_path, release_fol
     out = tmp_path / "scannet"
     load("scannet_cross").main(["--out", str(out), "--checkpoint", str(release_folder)])
     run = out / "DM-LRN"
-    assert not (run / "last.ckpt").exists()  # tested, never trained
+    assert not (run / "checkpoints" / "last.ckpt").exists()  # tested, never trained
     config = yaml.safe_load((run / "config.yaml").read_text())
-    assert config["module"]["init_weights"] == str(release_folder / "dm-lrn_b4.pth")
-    assert config["module"]["align_median"] is False
+    assert config["model"]["init_args"]["init_weights"] == str(release_folder / "dm-lrn_b4.pth")
+    assert config["model"]["init_args"]["align_median"] is False
     # The recipe's figures are those of the public API on the same weights and data.
-    module = dmzoo.DepthCompletionModule(model="dm_lrn_b4",
+    module = dmzoo.DepthCompletionModule(model="dm_lrn_b4", channels_last=True,
                                          init_weights=str(release_folder / "dm-lrn_b4.pth"))
-    trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
-    expected = trainer.test(module, smoke_datamodule(2), verbose=False)[0]
+    trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False,
+                        precision=default_precision())
+    expected = trainer.test(module, MotorcycleDataModule(**SMOKE_DATA["init_args"]), verbose=False)[0]
     recorded = json.loads((run / "metrics.json").read_text())
     assert recorded["rmse"] == pytest.approx(float(expected["test/rmse"]), rel=1e-6)
     with pytest.raises(ValueError, match="neither a file, a folder nor a pretrained tag of "
                                          "dm_lrn_b4 \\(its tags: mp3d, mp3d_berhu\\)"):
         load("scannet_cross").main(["--out", str(tmp_path / "x"), "--checkpoint", "kitti"])
+
+
+def test_recipe_and_dmzoo_fit_resolve_the_identical_run(tmp_path, capsys):
+    from dmzoo.recipes import mp3d_table
+    from dmzoo.reproduce import experiment_overrides, run
+
+    args = mp3d_table.parse_args(["--data-root", str(tmp_path), "--pretrained", "false"])
+    experiment = mp3d_table.experiments(args)[0]
+    cli = run(experiment.config, experiment_overrides(experiment, tmp_path / "run", args), fit=False)
+    recipe = yaml.safe_load(cli.parser.dump(cli.config, skip_none=False))
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        dmzoo_main(["fit", "--config", str(RECIPES / "configs" / "matterport_dm_lrn_b4.yaml"), "--data.init_args.root",
+                    str(tmp_path), "--model.init_args.pretrained", "false", "--print_config"])
+    fit = yaml.safe_load(capsys.readouterr().out)
+    for config in (recipe, fit):  # output folders differ by design
+        config["trainer"].pop("default_root_dir")
+        config["checkpoint"].pop("dirpath")
+    assert fit.pop("ckpt_path") is None and fit.pop("weights_only") is None
+    assert recipe == fit
+    assert fit["seed_everything"] == 0 and fit["model"]["init_args"]["channels_last"] is True
+    assert fit["trainer"]["precision"] == default_precision()
+
+
+def test_run_config_yaml_is_a_dmzoo_fit_config(tmp_path, capsys):
+    """A recipe's ``config.yaml`` trains the same run again under ``dmzoo fit --config``."""
+    parser = recipe_parser("t")
+    args = resolve_budget(parser.parse_args(["--accelerator", "cpu"]), "again")
+    run_experiment(Experiment("again", "sample"), tmp_path, args)
+    written = yaml.safe_load((tmp_path / "again" / "config.yaml").read_text())
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        dmzoo_main(["fit", "--config", str(tmp_path / "again" / "config.yaml"), "--print_config"])
+    printed = yaml.safe_load(capsys.readouterr().out)
+    printed.pop("ckpt_path"), printed.pop("weights_only")
+    assert printed == written
+    assert written["data"]["init_args"]["crop_size"] == SMOKE_DATA["init_args"]["crop_size"]

@@ -1,8 +1,9 @@
 """The ``dmzoo`` command line.
 
-Training and evaluation (LightningCLI; see ``recipes/configs/`` for one config per paper setting)::
+Training and evaluation (LightningCLI; one shipped config per paper setting, ``dmzoo configs list``)::
 
-    dmzoo fit      --config recipes/configs/matterport_dm_lrn_b4.yaml [--trainer.precision bf16-mixed]
+    dmzoo fit      --config matterport_dm_lrn_b4 [--trainer.precision 32-true]   # a shipped config by name
+    dmzoo fit      --config recipes/configs/matterport_dm_lrn_b4.yaml               # or any config file
     dmzoo fit      --config ... --ckpt_path last        # resume from the newest intact checkpoint
     dmzoo validate|test|predict --config ... --ckpt_path <file.ckpt>
     dmzoo fit      --config ... --print_config          # the resolved config, then exit
@@ -17,12 +18,18 @@ atomically, and ``last`` means the newest readable checkpoint of that folder: if
 truncated or older than an epoch checkpoint, a warning names both files. A ``--ckpt_path`` file is
 read weights-only; it must be a checkpoint of a dmzoo class, and model settings given on the
 command line or in a config must agree with it. Errors are printed as one line, exit status 2.
+Unless a config or the command line sets ``trainer.precision``, it is
+:func:`dmzoo.precision.default_precision`: ``bf16-mixed`` where the GPU (or, without one, the CPU)
+computes bf16 natively, else ``32-true``.
 
 Other subcommands::
 
     dmzoo verify-data <dataset> <root> [...]            # see dmzoo.data.verify
     dmzoo export  --checkpoint run.ckpt --format onnx|torchscript [--output model.onnx]
     dmzoo convert dm-lrn_b4.pth dm_lrn_b4.ckpt          # an authors' release file -> checkpoint
+    dmzoo configs list                                  # the shipped configs
+    dmzoo configs copy matterport_dm_lrn_b4 my.yaml     # a shipped config, to edit
+    dmzoo recipe mp3d_table [--data-root ...]           # a paper recipe (see dmzoo.recipes)
     dmzoo predict --checkpoint run.ckpt --input <folder with rgb/ depth/> --output <folder>
                   [--intrinsics FX FY CX CY] [--depth-scale 1000] [--png-scale 1000]
                   [--layout tum|redwood|stray|arkitscenes|scannet_sens] [--stride K]
@@ -51,8 +58,11 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from dmzoo.checkpoint_io import CheckpointError, SafeCheckpointIO, newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.data.io import require_dir
 from dmzoo.module import DepthCompletionModule
+from dmzoo.precision import default_precision
+from dmzoo.recipes import CONFIG_DIR, RECIPES, config_path, list_configs
 
-__all__ = ["DATAMODULES", "DmzooArgumentParser", "DmzooCLI", "export_main", "main", "predict_folder_main"]
+__all__ = ["DATAMODULES", "DmzooArgumentParser", "DmzooCLI", "configs_main", "export_main", "main",
+           "predict_folder_main", "recipe_main", "resolve_config_names"]
 
 #: The dmzoo DataModules, by the short name ``dmzoo verify-data`` uses.
 DATAMODULES: dict[str, str] = {
@@ -63,7 +73,7 @@ DATAMODULES: dict[str, str] = {
     "kitti": "dmzoo.data.kitti.KittiDepthCompletionDataModule",
     "folder": "dmzoo.data.folder.RGBDFolderDataModule",
 }
-EXTRA_SUBCOMMANDS = ("verify-data", "export", "convert")
+EXTRA_SUBCOMMANDS = ("verify-data", "export", "convert", "configs", "recipe")
 #: ``ckpt_path`` values that Lightning resolves itself rather than naming a file.
 SPECIAL_CKPT_PATHS = ("best", "hpc", "registry")
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -94,13 +104,16 @@ class DmzooCLI(LightningCLI):
 
     A ``checkpoint`` group (``ModelCheckpoint`` arguments, ``save_last`` on by default) is always
     present; its ``dirpath`` follows ``trainer.default_root_dir``, so ``--ckpt_path last`` finds the
-    previous run's ``last.ckpt`` even though each run logs into a new version folder.
+    previous run's ``last.ckpt`` even though each run logs into a new version folder. A
+    ``--config`` that names no file but a shipped config (``matterport_dm_lrn_b4``) reads that
+    config, and ``trainer.precision`` defaults to :func:`~dmzoo.precision.default_precision`.
     """
 
-    def __init__(self, args: Sequence[str] | None = None, **kwargs: Any) -> None:
+    def __init__(self, args: Sequence[str] | Mapping[str, Any] | None = None, **kwargs: Any) -> None:
+        kwargs["trainer_defaults"] = {"precision": default_precision(), **kwargs.get("trainer_defaults", {})}
         kwargs.setdefault("save_config_kwargs", {"overwrite": True})
         kwargs.setdefault("parser_kwargs", {"description": __doc__.split("\n\n")[0] + " Also: dmzoo "
-                                            "verify-data | export | convert | predict --input (see dmzoo.cli)."})
+                                            "verify-data | export | convert | configs | recipe | predict --input (see dmzoo.cli)."})
         super().__init__(DepthCompletionModule, L.LightningDataModule, subclass_mode_model=True,
                          subclass_mode_data=True, parser_class=DmzooArgumentParser, args=args,
                          auto_configure_optimizers=False, **kwargs)
@@ -118,7 +131,9 @@ class DmzooCLI(LightningCLI):
             require_dir(root, "data root", "pass the dataset folder with --data.init_args.root")
 
     def parse_arguments(self, parser: LightningArgumentParser, args: Any) -> None:
-        self._command_line = [] if isinstance(args, Mapping) else list(sys.argv[1:] if args is None else args)
+        if not isinstance(args, Mapping):
+            args = resolve_config_names(sys.argv[1:] if args is None else args)
+        self._command_line = [] if isinstance(args, Mapping) else args
         super().parse_arguments(parser, args)
 
     def _instantiate_trainer(self, config: dict[str, Any], callbacks: list[L.Callback]) -> L.Trainer:
@@ -177,6 +192,21 @@ class DmzooCLI(LightningCLI):
             if isinstance(model, Mapping):
                 names |= set(model.get("init_args") or {}) | set(model)
         return names - {"class_path", "init_args", "dict_kwargs"}
+
+
+def resolve_config_names(args: Sequence[str]) -> list[str]:
+    """``args`` with each ``--config NAME`` that is no file but a shipped config replaced by its path."""
+    resolved = list(args)
+    for index, arg in enumerate(resolved):
+        if arg == "--config" and index + 1 < len(resolved):
+            resolved[index + 1] = _config_file(resolved[index + 1])
+        elif arg.startswith("--config="):
+            resolved[index] = "--config=" + _config_file(arg.removeprefix("--config="))
+    return resolved
+
+
+def _config_file(value: str) -> str:
+    return value if Path(value).exists() else os.fspath(config_path(value))
 
 
 def _plain(value: Any) -> Any:
@@ -307,6 +337,49 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     return 1 if report.missing or report.failed else 0
 
 
+# ------------------------------------------------------------------------ configs and recipes
+def configs_main(argv: Sequence[str]) -> int:
+    """``dmzoo configs list | copy NAME DEST``: the shipped configs; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="dmzoo configs", description="The configs that ship with dmzoo.")
+    commands = parser.add_subparsers(dest="command", required=True)
+    commands.add_parser("list", help="print each shipped config's name and its first comment line")
+    copy = commands.add_parser("copy", help="write a shipped config to a file, to edit")
+    copy.add_argument("name", help="a shipped config's name (see 'dmzoo configs list')")
+    copy.add_argument("dest", type=Path, help="the file, or a folder to put NAME.yaml in")
+    copy.add_argument("--force", action="store_true", help="overwrite an existing file")
+    args = parser.parse_args(list(argv))
+    if args.command == "list":
+        for name in list_configs():
+            first = (CONFIG_DIR / f"{name}.yaml").read_text().splitlines()[0].lstrip("# ")
+            print(f"{name:<24} {first}")
+        return 0
+    if args.name not in list_configs():
+        print(f"dmzoo configs: error: no shipped config {args.name!r}; shipped configs: "
+              f"{', '.join(list_configs())}", file=sys.stderr)
+        return 2
+    dest = args.dest / f"{args.name}.yaml" if args.dest.is_dir() else args.dest
+    if dest.exists() and not args.force:
+        print(f"dmzoo configs: error: {dest} exists; pass --force to overwrite it", file=sys.stderr)
+        return 2
+    dest.write_text((CONFIG_DIR / f"{args.name}.yaml").read_text())
+    print(f"wrote {dest}")
+    return 0
+
+
+def recipe_main(argv: Sequence[str]) -> int:
+    """``dmzoo recipe NAME [ARGS]``: run one of :mod:`dmzoo.recipes`; returns the exit status."""
+    import importlib
+
+    if not argv or argv[0] not in RECIPES:
+        listing = "\n".join(f"  {name:<20} {text}" for name, text in RECIPES.items())
+        given = f"unknown recipe {argv[0]!r}" if argv and not argv[0].startswith("-") else "name a recipe"
+        print(f"usage: dmzoo recipe NAME [--help | ARGS]\ndmzoo recipe: error: {given}; recipes:\n{listing}",
+              file=sys.stderr)
+        return 2
+    importlib.import_module(f"dmzoo.recipes.{argv[0]}").main(list(argv[1:]))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``dmzoo`` console script; returns the exit status."""
     args = list(sys.argv[1:] if argv is None else argv)
@@ -316,6 +389,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return verify_main(args[1:])
     if args and args[0] == "export":
         return export_main(args[1:])
+    if args and args[0] == "configs":
+        return configs_main(args[1:])
+    if args and args[0] == "recipe":
+        return recipe_main(args[1:])
     if args and args[0] == "convert":
         from dmzoo.convert import main as convert_main
 

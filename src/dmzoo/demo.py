@@ -1,15 +1,22 @@
-"""The main job on the embedded sample: train DM-LRN-B0, evaluate it, compare, draw.
+"""The main job on the embedded sample: complete the depth a sensor lacks, and beat a simple fill.
 
 ``python -m dmzoo.demo --out demo_out`` (what ``make demo`` runs) trains ``dm_lrn_b0`` from
-scratch on crops of the left part of the Middlebury Motorcycle image for a fixed wall-clock
-budget, tests the best checkpoint on the held-out right part under fixed sensor corruptions,
-prints the model against a nearest-valid-neighbour fill in metres, and writes a figure and the
-checkpoint into ``--out``.
+scratch through :func:`dmzoo.reproduce.run` on the shipped config ``demo`` (the same run as
+``dmzoo fit --config demo``): a fixed number of steps on crops of the left part of the
+Middlebury Motorcycle image, with a one-cycle learning rate, validated at the end. It then tests
+the model on the held-out right part under fixed sensor corruptions, prints it against a
+nearest-valid-neighbour fill in metres, over all ground truth and over the holes alone (the
+pixels the sensor lacks, which is what a depth completion model is for), prints the time it
+took, and writes a figure and the checkpoint into ``--out``.
+
+With trained weights there is no training: ``--checkpoint dm-lrn_b4.pth`` (an authors' release
+file, or a ``.ckpt`` of ``dmzoo fit``) or ``--pretrained-tag dm_lrn_b4.mp3d`` (downloaded; see
+``docs/models.md``) evaluates them on the same views next to nearest-fill.
 """
 from __future__ import annotations
 
 import argparse
-import datetime
+import time
 from pathlib import Path
 
 import lightning as L
@@ -18,10 +25,32 @@ import torch
 import yaml
 
 from dmzoo.baselines import nearest_fill
-from dmzoo.checkpoint_io import SafeCheckpointIO
 from dmzoo.data.sample import MotorcycleDataModule
 from dmzoo.metrics import build_metrics
 from dmzoo.module import DepthCompletionModule
+
+
+class OneCycleSchedule(L.Callback):
+    """A one-cycle learning rate over the whole fit (``torch.optim.lr_scheduler.OneCycleLR``).
+
+    The cycle spans ``trainer.estimated_stepping_batches``: warm-up to ``max_lr`` over
+    ``pct_start`` of the steps, then cosine annealing to ``max_lr / final_div_factor / 25``.
+    """
+
+    def __init__(self, max_lr: float = 3e-3, pct_start: float = 0.3, final_div_factor: float = 1e3) -> None:
+        super().__init__()
+        self.max_lr, self.pct_start, self.final_div_factor = max_lr, pct_start, final_div_factor
+        self.schedule: torch.optim.lr_scheduler.OneCycleLR | None = None
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.schedule = torch.optim.lr_scheduler.OneCycleLR(
+            trainer.optimizers[0], max_lr=self.max_lr, total_steps=max(1, int(trainer.estimated_stepping_batches)),
+            pct_start=self.pct_start, final_div_factor=self.final_div_factor)
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, *args) -> None:
+        if self.schedule is not None and self.schedule.last_epoch + 1 < self.schedule.total_steps:
+            self.schedule.step()
+
 
 #: Columns of the printed table: (metric key, header). Metres, fractions.
 COLUMNS = [("rmse", "RMSE"), ("mae", "MAE"), ("rmse_masked", "RMSE(masked)"),
@@ -92,45 +121,69 @@ def draw(view: dict[str, np.ndarray], path: Path) -> None:
     plt.close(fig)
 
 
+def trained_module(checkpoint: str | None, pretrained_tag: str | None, model: str) -> DepthCompletionModule:
+    """The module of trained weights: a ``.ckpt``, an authors' release file or a pretrained tag."""
+    from dmzoo.models import PRETRAINED
+
+    if pretrained_tag is not None:
+        return DepthCompletionModule(model=pretrained_tag, pretrained=True, align_median=False)
+    path = Path(checkpoint)
+    if path.suffix == ".ckpt":
+        return DepthCompletionModule.load_from_checkpoint(path)
+    released = next((tag.model for tag in PRETRAINED.values() if tag.file == path.name), model)
+    return DepthCompletionModule(model=released, init_weights=str(path), align_median=False)
+
+
 def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
+    from dmzoo.reproduce import resolve_config, run
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("demo_out"))
-    parser.add_argument("--minutes", type=float, default=4.0, help="training wall-clock budget")
-    parser.add_argument("--max-epochs", type=int, default=1000)
-    parser.add_argument("--model", default="dm_lrn_b0")
-    parser.add_argument("--loss", default="log_l1", type=yaml.safe_load,
+    parser.add_argument("--steps", type=int, default=None,
+                        help="training steps (default: the demo config's, about 5 minutes on an idle 2-core CPU)")
+    parser.add_argument("--model", default=None, help="model to train (default: the config's, dm_lrn_b0)")
+    parser.add_argument("--loss", default=None, type=yaml.safe_load,
                         help="a loss name or a YAML mapping, e.g. '{pairwise_log_l1: 1.0, log_l1: 0.1}'")
-    parser.add_argument("--align-median", action="store_true",
-                        help="median-align predictions to the sensor at evaluation")
-    parser.add_argument("--lr", type=float, default=1e-3,
-                        help="Adam learning rate (the paper's 1e-4 is for 100 epochs on Matterport3D)")
-    parser.add_argument("--batch-size", type=int, default=4)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--precision", default=None,
+                        help="Lightning precision (default: dmzoo.precision.default_precision())")
+    parser.add_argument("--checkpoint", default=None,
+                        help="evaluate these trained weights instead of training: an authors' release file "
+                             "(e.g. dm-lrn_b4.pth) or a .ckpt of dmzoo fit")
+    parser.add_argument("--pretrained-tag", default=None,
+                        help="evaluate a released model instead of training, e.g. dm_lrn_b4.mp3d (downloaded)")
     args = parser.parse_args(argv)
+    if args.checkpoint and args.pretrained_tag:
+        parser.error("--checkpoint and --pretrained-tag are two sources of weights: pass one")
 
-    L.seed_everything(args.seed, workers=True)
+    started = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
-    datamodule = MotorcycleDataModule(batch_size=args.batch_size)
-    module = DepthCompletionModule(model=args.model, loss=args.loss, lr=args.lr, channels_last=True,
-                                   align_median=args.align_median)
-    checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=args.out, filename="best",
-                                                     monitor="val/rmse", mode="min", save_last=True)
-    trainer = L.Trainer(max_epochs=args.max_epochs,
-                        max_time=datetime.timedelta(seconds=int(args.minutes * 60)),
-                        accelerator="cpu", devices=1, callbacks=[checkpoint], plugins=[SafeCheckpointIO()],
-                        logger=L.pytorch.loggers.CSVLogger(args.out, name="logs"),
-                        check_val_every_n_epoch=5, log_every_n_steps=4, num_sanity_val_steps=0,
-                        deterministic=False)
-    trainer.fit(module, datamodule)
-    best = checkpoint.best_model_path or checkpoint.last_model_path
-    module = DepthCompletionModule.load_from_checkpoint(best)
-    label = args.model.upper().replace("_", "-")
+    if args.checkpoint or args.pretrained_tag:
+        datamodule = MotorcycleDataModule()
+        module = trained_module(args.checkpoint, args.pretrained_tag, args.model or "dm_lrn_b4")
+        source = args.checkpoint or args.pretrained_tag
+        label = module.hparams.model.split(".")[0].upper().replace("_", "-")
+        trained = f"trained weights {source}, no training"
+    else:
+        overrides = {"trainer.default_root_dir": str(args.out)}
+        for key, value in (("model.init_args.model", args.model), ("model.init_args.loss", args.loss),
+                           ("trainer.precision", args.precision)):
+            if value is not None:
+                overrides[key] = value
+        if args.steps is not None:  # one epoch of --steps batches
+            batch_size = resolve_config("demo")["data"]["init_args"]["batch_size"]
+            overrides["data.init_args.samples_per_epoch"] = args.steps * batch_size
+        cli = run("demo", overrides)
+        module, datamodule = cli.model, cli.datamodule
+        label = module.hparams.model.upper().replace("_", "-")
+        trained = (f"trained from scratch for {cli.trainer.global_step} steps at {cli.trainer.precision}, "
+                   f"checkpoint {args.out / 'checkpoints' / 'last.ckpt'}")
     rows, view = evaluate(module, datamodule, label)
     print(f"\nHeld-out region of Middlebury 2014 Motorcycle ({datamodule.hparams.eval_views} fixed "
-          f"emulated-sensor views), checkpoint {best}, metres:")
+          f"emulated-sensor views), {label} {trained}; metres:")
     print(format_table(rows))
     draw(view, args.out / "demo.png")
     print(f"figure: {args.out / 'demo.png'}")
+    print(f"took {time.perf_counter() - started:.0f} s")
     return rows
 
 

@@ -1,19 +1,25 @@
-"""The engine behind ``recipes/``: run experiments resumably and print the paper's tables.
+"""One way to run an experiment: a shipped config plus overrides, through ``dmzoo fit``'s CLI.
 
-A recipe describes its runs as :class:`Experiment` objects and calls :func:`run_experiments`,
-then :func:`write_table`. Each run trains and tests through Lightning's ``Trainer`` in its own
-directory under ``--out``, holding its checkpoints, its resolved configuration
-(``config.yaml``) and, once finished, its test metrics (``metrics.json``). Rerunning a recipe
-skips finished runs and resumes an interrupted one from its newest intact checkpoint (checkpoints
-are written atomically; a truncated ``last.ckpt`` is skipped with a warning).
+:func:`run` builds :class:`~dmzoo.cli.DmzooCLI` (the LightningCLI subclass behind ``dmzoo
+fit``) from a config and a few overrides, so a recipe, the demo and ``dmzoo fit --config NAME
+--key value ...`` train the identical run from the identical resolved config. A recipe describes
+its runs as :class:`Experiment` objects (a config name and overrides) and calls
+:func:`run_experiments`, then :func:`write_table`. Each run trains and tests in its own
+directory under ``--out``, holding its resolved configuration (``config.yaml``, which ``dmzoo fit
+--config`` accepts), its checkpoints (``checkpoints/``) and, once finished, its test metrics
+(``metrics.json``). Rerunning a recipe skips finished runs and resumes an interrupted one from its
+newest intact checkpoint (checkpoints are written atomically; a truncated ``last.ckpt`` is
+skipped with a warning).
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,48 +27,76 @@ from typing import Any
 import lightning as L
 import yaml
 
-from dmzoo.callbacks import BatchNormSchedule
-from dmzoo.checkpoint_io import SafeCheckpointIO, newest_intact_checkpoint
-from dmzoo.module import DepthCompletionModule
+from dmzoo.checkpoint_io import newest_intact_checkpoint
+from dmzoo.cli import DmzooCLI
+from dmzoo.recipes import PAPER_RESULTS, config_path
 
 #: The header of every table made on the embedded sample instead of the paper's dataset.
 SMOKE_HEADER = "smoke run on the embedded sample: not comparable to the paper"
+#: The embedded sample sized for a smoke run: a few small crops, one evaluation view.
+SMOKE_DATA = {"class_path": "dmzoo.data.sample.MotorcycleDataModule",
+              "init_args": {"crop_size": [64, 96], "batch_size": 2, "samples_per_epoch": 4, "eval_views": 1}}
 
-_INDOOR = {"RMSE": ("rmse", 1.0), "MAE": ("mae", 1.0), "delta_1.05": ("delta_1.05", 1.0),
-           "delta_1.10": ("delta_1.10", 1.0), "delta_1.25": ("delta_1.25", 1.0),
-           "delta_1.25^2": ("delta_1.25^2", 1.0), "delta_1.25^3": ("delta_1.25^3", 1.0),
-           "SSIM": ("ssim", 1.0)}
-_KITTI = {"RMSE": ("rmse", 1.0), "MAE": ("mae", 1.0), "iRMSE": ("irmse", 1.0), "iMAE": ("imae", 1.0)}
-#: Per paper table: its column -> (dmzoo metric key, factor to the paper's unit). The metrics
-#: return metres and fractions (indoor) or mm and 1/km (KITTI), as the tables print them, except
-#: NYUv2's delta, in percent (see ``recipes/nyu_sampling.py``).
-TABLE_COLUMNS: dict[str, dict[str, tuple[str, float]]] = {
-    "mp3d_test": _INDOOR,
-    "scannet_test": _INDOOR,
-    "kitti_test": _KITTI,
-    "mp3d_loss_ablation": {k: _INDOOR[k] for k in ("RMSE", "MAE", "delta_1.25", "delta_1.25^2",
-                                                    "delta_1.25^3")},
-    "kitti_loss_ablation": _KITTI,
-}
+
+def resolve_config(config: str | os.PathLike | Mapping[str, Any],
+                   overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The settings of a run: ``config`` (a file, a shipped config's name or a mapping) with ``overrides``.
+
+    ``overrides`` maps dotted keys to values, e.g. ``{"trainer.max_epochs": 1,
+    "data.init_args.root": "/data/matterport"}``; a value replaces the whole entry, so
+    ``{"data": {...}}`` swaps the DataModule. The result is what :func:`run` parses.
+    """
+    settings = (copy.deepcopy(dict(config)) if isinstance(config, Mapping)
+                else yaml.safe_load(config_path(config).read_text()) or {})
+    for dotted, value in (overrides or {}).items():
+        *parents, leaf = dotted.split(".")
+        node = settings
+        for key in parents:
+            node = node.setdefault(key, {})
+        node[leaf] = copy.deepcopy(value)
+    return settings
+
+
+def run(config: str | os.PathLike | Mapping[str, Any], overrides: Mapping[str, Any] | None = None, *,
+        fit: bool = True, ckpt_path: str | os.PathLike | None = None,
+        callbacks: Sequence[L.Callback] = ()) -> DmzooCLI:
+    """Build the run of ``config`` with ``overrides`` as ``dmzoo fit`` would, and train it.
+
+    Args:
+        config: a config file, the name of a shipped config (``dmzoo configs list``) or a mapping.
+        overrides: dotted keys to values (see :func:`resolve_config`).
+        fit: train; ``False`` only builds the model, DataModule and Trainer.
+        ckpt_path: a checkpoint to resume training from.
+        callbacks: Trainer callbacks added to the config's.
+
+    Returns:
+        The CLI object: ``.model``, ``.datamodule``, ``.trainer`` and the resolved ``.config``
+        (``.parser.dump(.config)`` is the YAML that ``dmzoo fit --config`` takes).
+    """
+    cli = DmzooCLI(args=resolve_config(config, overrides), run=False,
+                   trainer_defaults={"callbacks": list(callbacks)})
+    if fit:
+        cli.trainer.fit(cli.model, cli.datamodule, ckpt_path=None if ckpt_path is None else os.fspath(ckpt_path))
+    return cli
 
 
 @dataclass
 class Experiment:
-    """One training + test run.
+    """One training + test run: a config and the overrides that make it this run.
 
     Args:
         name: row label and directory name (letters, digits, ``_``, ``-``, ``+`` and spaces).
-        module: keyword arguments of :class:`~dmzoo.module.DepthCompletionModule`.
-        datamodule: builds the LightningDataModule (called only when the run must execute).
+        config: a shipped config's name or a config file.
+        overrides: dotted keys to values (see :func:`resolve_config`).
         test_datamodule: builds the DataModule to test on, when it differs (cross-dataset tests).
-        trainer: extra ``Trainer`` arguments; ``callbacks`` are added to the recipe's own.
+        callbacks: Trainer callbacks added to the config's.
     """
 
     name: str
-    module: dict[str, Any]
-    datamodule: Callable[[], L.LightningDataModule]
-    test_datamodule: Callable[[], L.LightningDataModule] | None = None
-    trainer: dict[str, Any] = field(default_factory=dict)
+    config: str | os.PathLike
+    overrides: dict[str, Any] = field(default_factory=dict)
+    test_datamodule: Any = None
+    callbacks: list[L.Callback] = field(default_factory=list)
 
     @property
     def dirname(self) -> str:
@@ -85,49 +119,57 @@ class CheckpointOnException(L.pytorch.callbacks.Checkpoint):
         trainer.save_checkpoint(self.path)
 
 
-def recipe_parser(description: str, *, epochs: int, batch_size: int,
-                  precision: str = "32-true") -> argparse.ArgumentParser:
-    """The arguments every recipe takes; the defaults are the paper's settings."""
+def recipe_parser(description: str) -> argparse.ArgumentParser:
+    """The arguments every recipe takes; left out, a setting is the config's (the paper's)."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--data-root", type=Path, default=None,
                         help="the dataset root; without it, a smoke run on the embedded sample")
     parser.add_argument("--out", type=Path, default=None, help="output directory")
     parser.add_argument("--epochs", type=int, default=None,
-                        help=f"training epochs (paper: {epochs}; smoke run: 1)")
+                        help="training epochs (default: the config's, the paper's; smoke run: 1)")
     parser.add_argument("--batch-size", type=int, default=None,
-                        help=f"batch size (default {batch_size}; smoke run: 2)")
-    parser.add_argument("--accelerator", default="auto")
-    parser.add_argument("--devices", default="auto")
-    parser.add_argument("--precision", default=precision)
-    parser.add_argument("--num-workers", type=int, default=0)
-    parser.add_argument("--pretrained", default="true",
+                        help="batch size (default: the config's; smoke run: 2)")
+    parser.add_argument("--accelerator", default=None, help="Lightning accelerator (default: the config's, or auto)")
+    parser.add_argument("--devices", default=None, help="Lightning devices (default: the config's, or auto)")
+    parser.add_argument("--precision", default=None,
+                        help="Lightning precision (default: the config's, else dmzoo.precision.default_precision())")
+    parser.add_argument("--num-workers", type=int, default=None, help="DataLoader workers (default: the config's)")
+    parser.add_argument("--pretrained", default=None,
                         help="encoder weights: 'true' (ImageNet via timm), 'false', or a local timm "
-                             "state dict (smoke runs always start from random weights)")
+                             "state dict (default: the config's; smoke runs always start from random weights)")
     parser.add_argument("--checkpoint", default=None,
                         help="evaluate trained weights instead of training: a pretrained tag "
                              "('mp3d': the authors' release files, downloaded), a folder holding "
                              "the authors' release files (dm-lrn_b4.pth, ...) or one checkpoint "
                              "file (for a recipe of one model)")
-    parser.set_defaults(paper_epochs=epochs, paper_batch_size=batch_size)
     return parser
 
 
 def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
-    """Fill in the run settings: the paper's on real data, a tiny budget on the sample.
+    """Fill in the run settings from the command line: the config's on real data, a tiny budget on the sample.
 
-    Sets ``smoke``, ``epochs``, ``batch_size``, ``pretrained`` (a bool or a file path) and
-    ``out`` (default ``runs/<name>``, or ``runs/<name>_smoke``).
+    Sets ``smoke`` (no ``--data-root``), ``out`` (default ``runs/<name>``, or ``runs/<name>_smoke``)
+    and ``overrides``: the dotted config keys that every run of the recipe takes.
     """
     args.smoke = args.data_root is None
-    if args.epochs is None:
-        args.epochs = 1 if args.smoke else args.paper_epochs
-    if args.batch_size is None:
-        args.batch_size = 2 if args.smoke else args.paper_batch_size
-    choice = str(args.pretrained)
-    args.pretrained = False if args.smoke else {"true": True, "false": False}.get(choice.lower(), choice)
     if args.out is None:
         suffix = ("_smoke" if args.smoke else "") + ("_checkpoint" if args.checkpoint else "")
         args.out = Path("runs") / f"{name}{suffix}"
+    overrides: dict[str, Any] = {}
+    if args.smoke:
+        overrides.update({"data": copy.deepcopy(SMOKE_DATA), "trainer.max_epochs": 1,
+                          "trainer.limit_val_batches": 0, "trainer.log_every_n_steps": 1,
+                          "checkpoint.monitor": None, "model.init_args.pretrained": False})
+    elif args.pretrained is not None:
+        overrides["model.init_args.pretrained"] = {"true": True, "false": False}.get(
+            str(args.pretrained).lower(), str(args.pretrained))
+    data = "data.init_args."
+    for key, value in (("trainer.max_epochs", args.epochs), (data + "batch_size", args.batch_size),
+                       ("trainer.accelerator", args.accelerator), ("trainer.devices", args.devices),
+                       ("trainer.precision", args.precision), (data + "num_workers", args.num_workers)):
+        if value is not None:
+            overrides[key] = value
+    args.overrides = overrides
     return args
 
 
@@ -147,9 +189,9 @@ def trained_weights(model: str, checkpoint: str) -> dict[str, Any]:
             expected = tag.file if tag else f"a release file of {model}"
             raise FileNotFoundError(f"{path} has no {expected}: put the authors' release files "
                                     f"there (their names as released), or pass one file")
-        return dict(model=model, init_weights=str(path / tag.file), align_median=False)
+        return dict(model=model, init_weights=str(path / tag.file), pretrained=False, align_median=False)
     if path.is_file():
-        return dict(model=model, init_weights=str(path), align_median=False)
+        return dict(model=model, init_weights=str(path), pretrained=False, align_median=False)
     if f"{model}.{checkpoint}" not in PRETRAINED:
         tags = [t.tag for t in PRETRAINED.values() if t.model == model]
         raise ValueError(f"--checkpoint {checkpoint!r} is neither a file, a folder nor a "
@@ -157,14 +199,13 @@ def trained_weights(model: str, checkpoint: str) -> dict[str, Any]:
     return dict(model=f"{model}.{checkpoint}", pretrained=True, align_median=False)
 
 
-def smoke_datamodule(batch_size: int, **overrides: Any) -> L.LightningDataModule:
-    """The embedded sample sized for a smoke run: a few small crops, one evaluation view."""
-    from dmzoo.data.sample import MotorcycleDataModule
-
-    settings = dict(crop_size=(64, 96), batch_size=batch_size, samples_per_epoch=2 * batch_size,
-                    eval_views=1)
-    settings.update(overrides)
-    return MotorcycleDataModule(**settings)
+def experiment_overrides(experiment: Experiment, run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """All overrides of one run: the recipe's, the experiment's, its directory and ``--checkpoint``."""
+    overrides = {**args.overrides, **experiment.overrides, "trainer.default_root_dir": os.fspath(run_dir)}
+    if getattr(args, "checkpoint", None):
+        model = overrides.get("model.init_args.model") or resolve_config(experiment.config)["model"]["init_args"]["model"]
+        overrides.update({f"model.init_args.{k}": v for k, v in trained_weights(model, args.checkpoint).items()})
+    return overrides
 
 
 def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace) -> dict[str, float]:
@@ -175,44 +216,24 @@ def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace) 
         print(f"[{experiment.name}] finished earlier: {done}")
         return json.loads(done.read_text())
     run_dir.mkdir(parents=True, exist_ok=True)
-    last = run_dir / "last.ckpt"
-    settings = dict(experiment.module)
-    if getattr(args, "checkpoint", None):
-        settings.pop("pretrained", None)
-        settings.update(trained_weights(settings["model"], args.checkpoint))
-    module = DepthCompletionModule(**settings)
-    datamodule = experiment.datamodule()
-    checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=run_dir, save_last=True,
-                                                     save_top_k=0, every_n_epochs=1,
-                                                     enable_version_counter=False)
-    on_exception = CheckpointOnException(last)
-    settings = dict(max_epochs=args.epochs, accelerator=args.accelerator, devices=args.devices,
-                    precision=args.precision, default_root_dir=run_dir,
-                    callbacks=[checkpoint, on_exception, BatchNormSchedule(finetune_epochs=1)],
-                    plugins=[SafeCheckpointIO()],
-                    logger=L.pytorch.loggers.CSVLogger(run_dir, name="logs"),
-                    num_sanity_val_steps=0, enable_model_summary=False)
-    if args.smoke:
-        settings.update(limit_val_batches=0, log_every_n_steps=1)
-    settings.update({k: v for k, v in experiment.trainer.items() if k != "callbacks"})
-    settings["callbacks"] += list(experiment.trainer.get("callbacks", []))
-    trainer = L.Trainer(**settings)
-    config = {"experiment": experiment.name, "module": dict(module.hparams),
-              "datamodule": _plain(dict(getattr(datamodule, "hparams", {}))),
-              "trainer": _plain({k: v for k, v in settings.items() if k not in ("callbacks", "logger", "plugins")})}
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(_plain(config), sort_keys=False))
+    checkpoints = run_dir / "checkpoints"
+    last = checkpoints / "last.ckpt"
+    cli = run(experiment.config, experiment_overrides(experiment, run_dir, args), fit=False,
+              callbacks=[CheckpointOnException(last), *experiment.callbacks])
+    (run_dir / "config.yaml").write_text(cli.parser.dump(cli.config, skip_none=False))
+    trainer = cli.trainer
     if getattr(args, "checkpoint", None):
         print(f"[{experiment.name}] testing trained weights ({args.checkpoint}), no training")
     else:
-        resume = newest_intact_checkpoint(run_dir)
+        resume = newest_intact_checkpoint(checkpoints)
         if resume:
             print(f"[{experiment.name}] resuming from {resume}")
-        trainer.fit(module, datamodule, ckpt_path=resume)
+        trainer.fit(cli.model, cli.datamodule, ckpt_path=resume)
         if trainer.interrupted:
             raise KeyboardInterrupt(f"[{experiment.name}] interrupted; rerun the recipe to resume "
                                     f"from {last}")
-    test_data = experiment.test_datamodule() if experiment.test_datamodule else datamodule
-    tested = trainer.test(module, test_data, verbose=False)[0]
+    test_data = experiment.test_datamodule() if experiment.test_datamodule else cli.datamodule
+    tested = trainer.test(cli.model, test_data, verbose=False)[0]
     metrics = {k.removeprefix("test/"): float(v) for k, v in tested.items() if k.startswith("test/")}
     done.write_text(json.dumps(metrics, indent=2, sort_keys=True))
     return metrics
@@ -224,31 +245,16 @@ def run_experiments(experiments: Sequence[Experiment], out: Path,
     return {e.name: run_experiment(e, out, args) for e in experiments}
 
 
-def _plain(value: Any) -> Any:
-    """Make hyperparameters YAML-safe (tuples to lists, paths and objects to strings)."""
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    return str(value)
-
-
-def load_paper_table(key: str, path: Path) -> dict[str, Any]:
-    """One table of ``recipes/paper_results.yaml``: ``caption``, ``units``, ``columns``, ``rows``."""
-    if not path.is_file():
-        raise FileNotFoundError(f"paper results file {path} is missing; it ships in recipes/ of the "
-                                "dmzoo source tree: run the recipe from a checkout")
-    tables = yaml.safe_load(path.read_text())
+def load_paper_table(key: str, path: Path = PAPER_RESULTS) -> dict[str, Any]:
+    """One table of ``paper_results.yaml``: ``caption``, ``units``, ``columns``, ``metrics``, ``rows``."""
+    tables = yaml.safe_load(Path(path).read_text())
     if key not in tables:
         raise KeyError(f"{path} has no table {key!r}; tables: {', '.join(tables)}")
     return tables[key]
 
 
 def write_table(out: Path, table_key: str, results: Mapping[str, Mapping[str, float]], *,
-                paper_rows: Mapping[str, str], smoke: bool, paper_file: Path,
-                columns: Mapping[str, tuple[str, float]] | None = None, digits: int = 3,
+                paper_rows: Mapping[str, str], smoke: bool, paper_file: Path = PAPER_RESULTS, digits: int = 3,
                 note: str | None = None) -> str:
     """Write ``results.csv`` and ``results.md`` beside the runs; return the Markdown table.
 
@@ -257,14 +263,13 @@ def write_table(out: Path, table_key: str, results: Mapping[str, Mapping[str, fl
         results: dmzoo's test metrics per run name.
         paper_rows: run name -> the paper's row it reproduces.
         smoke: put :data:`SMOKE_HEADER` on the table.
-        paper_file: ``recipes/paper_results.yaml``.
-        columns: paper column -> (metric key, factor to the paper's unit), e.g.
-            ``{"RMSE": ("rmse", 1.0), "delta_1.25": ("delta_1.25", 100.0)}``; default
-            :data:`TABLE_COLUMNS` of the table.
+        paper_file: the paper's tables (default: the shipped ``paper_results.yaml``); the
+            table's ``metrics`` maps each column dmzoo fills to (metric key, factor to the
+            paper's unit).
         note: a sentence printed under the table (e.g. what split dmzoo's figures come from).
     """
     paper = load_paper_table(table_key, paper_file)
-    columns = TABLE_COLUMNS[table_key] if columns is None else columns
+    columns = paper["metrics"]
     out.mkdir(parents=True, exist_ok=True)
     for column in columns:
         if column not in paper["columns"]:

@@ -1,6 +1,6 @@
 # The embedded Middlebury "Motorcycle" sample: a real RGB image with real dense depth, offline.
 # Small enough to run on a laptop CPU in a minute (and in the test suite):
-#   dmzoo fit --config recipes/configs/sample.yaml
+#   dmzoo fit --config sample
 seed_everything: 0
 trainer:
   accelerator: cpu

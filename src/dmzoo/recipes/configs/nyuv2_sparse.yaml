@@ -1,6 +1,6 @@
 # NYUv2 sparse protocol (Ma & Karaman): 228x304 centre crop, input = 500 uniformly sampled
 # ground-truth points, the same seeded draw at every evaluation.
-#   dmzoo fit --config recipes/configs/nyuv2_sparse.yaml --data.init_args.root /data/nyudepthv2
+#   dmzoo fit --config nyuv2_sparse --data.init_args.root /data/nyudepthv2
 seed_everything: 0
 trainer:
   max_epochs: 100

@@ -3,7 +3,7 @@
 # sensor depth. It starts from the authors' Matterport3D-trained DM-LRN-B4 (weights only: a new
 # optimizer, epoch 0), downloaded once into the torch hub cache. Offline, or from weights of your
 # own, pass the file instead (the authors' dm-lrn_b4.pth or any dmzoo checkpoint):
-#   dmzoo fit --config recipes/configs/folder_finetune.yaml --data.init_args.root my_frames \
+#   dmzoo fit --config folder_finetune --data.init_args.root my_frames \
 #             --model.init_args.model dm_lrn_b4 --model.init_args.init_weights dm-lrn_b4.pth
 # A recorder's capture folder works the same way with --data.init_args.layout tum, redwood, stray,
 # arkitscenes or scannet_sens (see dmzoo.data.layouts); add --data.init_args.stride 5 for long ones.

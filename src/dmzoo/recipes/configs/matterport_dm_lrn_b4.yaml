@@ -1,14 +1,13 @@
-# Paper, Table 1 ablation: LRN (no decoder modulation, RGB + depth in) with an EfficientNet-B4 encoder (ImageNet weights) on
+# Paper, Table 1 best setting: DM-LRN with an EfficientNet-B4 encoder (ImageNet weights) on
 # Matterport3D (Huang et al. split, 256x320), pairwise log L1 loss, Adam 1e-4 for 100 epochs,
 # batch norm fine-tuned in the first epoch only.
-#   dmzoo fit --config recipes/configs/matterport_lrn_b4.yaml --data.init_args.root /data/matterport
+#   dmzoo fit --config matterport_dm_lrn_b4 --data.init_args.root /data/matterport
 # Pairwise log L1 is scale invariant: the global scale is pinned by median alignment to the sensor
 # at validation, test and prediction (align_median, no ground truth used).
 seed_everything: 0
 trainer:
   max_epochs: 100
-  precision: 32-true            # bf16-mixed / 16-mixed on a GPU with tensor cores
-  default_root_dir: runs/matterport_lrn_b4
+  default_root_dir: runs/matterport_dm_lrn_b4
   callbacks:
     - class_path: dmzoo.callbacks.BatchNormSchedule
       init_args: {finetune_epochs: 1}
@@ -22,7 +21,7 @@ checkpoint:
 model:
   class_path: dmzoo.module.DepthCompletionModule
   init_args:
-    model: lrn_b4
+    model: dm_lrn_b4
     loss: pairwise_log_l1
     lr: 1.0e-4
     betas: [0.9, 0.999]

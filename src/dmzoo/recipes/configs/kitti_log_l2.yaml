@@ -1,6 +1,6 @@
 # Paper, KITTI depth completion: log L2 loss (best outdoors), bottom crop 256x1216 with horizontal
 # flip for training, full 352x1216 frames of val_selection_cropped for evaluation (devkit metrics).
-#   dmzoo fit --config recipes/configs/kitti_log_l2.yaml --data.init_args.root /data/kitti_depth \
+#   dmzoo fit --config kitti_log_l2 --data.init_args.root /data/kitti_depth \
 #             --data.init_args.raw_root /data/kitti_raw
 seed_everything: 0
 trainer:

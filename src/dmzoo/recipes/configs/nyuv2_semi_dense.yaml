@@ -1,7 +1,7 @@
 # Paper, NYUv2 semi-dense protocol: crop 45/15/45/40 px, resize to 256x320; train on emulated
 # sensors made from the real raw depth (the raw depth is the target, no ground truth needed),
 # test with the real rawDepths as input and the filled depths as ground truth.
-#   dmzoo fit --config recipes/configs/nyuv2_semi_dense.yaml --data.init_args.root /data/nyuv2
+#   dmzoo fit --config nyuv2_semi_dense --data.init_args.root /data/nyuv2
 seed_everything: 0
 trainer:
   max_epochs: 100

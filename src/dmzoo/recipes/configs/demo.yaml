@@ -1,0 +1,34 @@
+# The demo (python -m dmzoo.demo, make demo): DM-LRN-B0 from scratch on the embedded Middlebury
+# "Motorcycle" sample, a fixed number of steps (one epoch of samples_per_epoch / batch_size steps,
+# validated at its end) with a one-cycle learning rate; about 5 minutes on an idle 2-core CPU.
+#   dmzoo fit --config demo
+seed_everything: 0
+trainer:
+  accelerator: cpu
+  devices: 1
+  max_epochs: 1
+  default_root_dir: demo_out
+  log_every_n_steps: 10
+  num_sanity_val_steps: 0
+  enable_model_summary: false
+  callbacks:
+    - class_path: dmzoo.callbacks.BatchNormSchedule
+      init_args: {finetune_epochs: 1}   # the whole run is the first epoch: batch norm trains throughout
+    - class_path: dmzoo.demo.OneCycleSchedule
+      init_args: {max_lr: 3.0e-3}
+checkpoint:
+  save_last: true
+model:
+  class_path: dmzoo.module.DepthCompletionModule
+  init_args:
+    model: dm_lrn_b0
+    loss: log_l1
+    lr: 3.0e-3
+    channels_last: true
+data:
+  class_path: dmzoo.data.sample.MotorcycleDataModule
+  init_args:
+    crop_size: [128, 160]
+    batch_size: 4
+    samples_per_epoch: 2400      # 600 steps of batch 4
+    eval_views: 4
