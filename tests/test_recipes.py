@@ -3,6 +3,7 @@ import csv
 import importlib.util
 import json
 import math
+import os
 from pathlib import Path
 
 import lightning as L
@@ -210,3 +211,44 @@ def test_run_config_yaml_is_a_dmzoo_fit_config(tmp_path, capsys):
     printed.pop("ckpt_path"), printed.pop("weights_only")
     assert printed == written
     assert written["data"]["init_args"]["crop_size"] == SMOKE_DATA["init_args"]["crop_size"]
+
+
+@pytest.mark.slow
+def test_the_wheel_alone_carries_the_recipes_and_configs(tmp_path):
+    """Build the wheel, install it outside the checkout, run a recipe and a shipped config there."""
+    import shutil
+    import subprocess
+    import sys
+    import zipfile
+
+    root = Path(__file__).resolve().parents[1]
+    source = tmp_path / "source"
+    shutil.copytree(root / "src", source / "src", ignore=shutil.ignore_patterns("*.egg-info", "__pycache__"))
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        if (root / name).is_file():
+            shutil.copy(root / name, source / name)
+    pip = [sys.executable, "-m", "pip", "-q"]
+    subprocess.run([*pip, "wheel", str(source), "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "dist")],
+                   check=True)
+    (wheel,) = (tmp_path / "dist").glob("dmzoo-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    configs = {f"dmzoo/recipes/configs/{p.name}" for p in (root / "recipes" / "configs").glob("*.yaml")}
+    assert configs and configs <= names
+    assert {"dmzoo/recipes/paper_results.yaml", "dmzoo/recipes/loss_ablation.py"} <= names
+    subprocess.run([*pip, "install", "--no-deps", "--target", str(tmp_path / "site"), str(wheel)], check=True)
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
+
+    def python(*args):
+        return subprocess.run([sys.executable, *args], cwd=work, env=env, capture_output=True, text=True)
+
+    where = python("-c", "import dmzoo; print(dmzoo.__file__)")
+    assert where.stdout.strip().startswith(str(tmp_path / "site")), where
+    recipe = python("-m", "dmzoo.recipes.kitti_table", "--out", "kitti", "--accelerator", "cpu")
+    assert recipe.returncode == 0, recipe.stderr[-2000:]
+    assert SMOKE_HEADER in (work / "kitti" / "results.md").read_text()
+    fit = python("-m", "dmzoo.cli", "fit", "--config", "sample", "--trainer.max_epochs", "1",
+                 "--trainer.default_root_dir", "fit", "--trainer.enable_progress_bar", "false")
+    assert fit.returncode == 0, fit.stderr[-2000:]
+    assert (work / "fit" / "checkpoints" / "last.ckpt").is_file()

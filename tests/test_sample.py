@@ -71,3 +71,42 @@ def test_nearest_fill_takes_the_closest_valid_pixel():
     filled = nearest_fill(batch)
     np.testing.assert_array_equal(filled[0, 0].numpy(), expected)
     assert (filled[1] == 0).all()
+
+
+@pytest.mark.slow
+def test_demo_trains_a_fixed_number_of_steps_then_shows_trained_weights(tmp_path, capsys):
+    from dmzoo import demo
+
+    rows = demo.main(["--out", str(tmp_path), "--steps", "2", "--model", "lrn_b0"])
+    printed = capsys.readouterr().out
+    assert "trained from scratch for 2 steps" in printed and "took " in printed
+    assert set(rows) == {"LRN-B0", "nearest-fill", "LRN-B0, holes only", "nearest-fill, holes only"}
+    assert (tmp_path / "demo.png").is_file()
+    checkpoint = tmp_path / "checkpoints" / "last.ckpt"
+    assert torch.load(checkpoint, weights_only=False)["global_step"] == 2
+    shown = demo.main(["--out", str(tmp_path / "shown"), "--checkpoint", str(checkpoint)])
+    assert f"trained weights {checkpoint}, no training" in capsys.readouterr().out
+    # the same weights on the same views: the same figures as after training
+    assert shown["LRN-B0, holes only"]["rmse"] == pytest.approx(rows["LRN-B0, holes only"]["rmse"], rel=1e-5)
+    assert shown["nearest-fill"] == rows["nearest-fill"]
+
+
+def test_one_cycle_schedule_spans_the_fit():
+    import lightning as L
+
+    from dmzoo.demo import OneCycleSchedule
+
+    layer = torch.nn.Linear(2, 1)
+    optimizer = torch.optim.Adam(layer.parameters(), lr=1.0)
+    trainer = type("T", (), {"optimizers": [optimizer], "estimated_stepping_batches": 10})()
+    schedule = OneCycleSchedule(max_lr=1e-2, pct_start=0.3, final_div_factor=1e3)
+    schedule.on_train_start(trainer, None)
+    rates = []
+    for _ in range(10):
+        rates.append(optimizer.param_groups[0]["lr"])
+        optimizer.step()
+        schedule.on_train_batch_end(trainer, None)
+    assert rates[0] == pytest.approx(1e-2 / 25)
+    assert max(rates) == pytest.approx(1e-2, rel=0.05) and rates.index(max(rates)) in (2, 3)
+    assert rates[-1] == pytest.approx(1e-2 / 25 / 1e3)
+    assert isinstance(schedule, L.Callback)

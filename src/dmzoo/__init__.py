@@ -20,10 +20,11 @@ _LAZY = {
     "list_models": "dmzoo.models",
     "register_model": "dmzoo.models",
     "DepthCompletionModule": "dmzoo.module",
+    "run": "dmzoo.reproduce",
 }
 #: Subpackages reachable as attributes (``dmzoo.models``) without an import of their own.
 _SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "export",
-               "inference", "losses", "metrics", "models", "module", "precision", "reproduce")
+               "inference", "losses", "metrics", "models", "module", "precision", "recipes", "reproduce")
 __all__ = sorted(_LAZY)
 
 

@@ -30,5 +30,6 @@ data:
   init_args:
     crop_size: [128, 160]
     batch_size: 4
-    samples_per_epoch: 2400      # 600 steps of batch 4
+    samples_per_epoch: 2000      # 500 steps of batch 4
+    num_workers: 1               # emulates the next sensor input while the model trains
     eval_views: 4
