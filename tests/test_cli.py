@@ -128,7 +128,7 @@ def test_a_bare_config_name_is_the_shipped_config(capsys):
     assert printed["sample"] == printed[SAMPLE]
     assert main(["fit", "--config", "no_such_config", "--print_config"]) == 2
     assert ("dmzoo fit: error: config 'no_such_config' is neither a file nor a shipped config; shipped "
-            "configs: folder_finetune") in capsys.readouterr().err
+            "configs: demo, folder_finetune") in capsys.readouterr().err
 
 
 def test_configs_list_and_copy(tmp_path, capsys):
@@ -141,7 +141,7 @@ def test_configs_list_and_copy(tmp_path, capsys):
     assert main(["configs", "copy", "matterport_dm_lrn_b4", str(copied)]) == 2
     assert "exists; pass --force" in capsys.readouterr().err
     assert main(["configs", "copy", "nope", str(tmp_path)]) == 2
-    assert "no shipped config 'nope'; shipped configs: folder_finetune" in capsys.readouterr().err
+    assert "no shipped config 'nope'; shipped configs: demo, folder_finetune" in capsys.readouterr().err
 
 
 def test_recipe_subcommand_runs_a_packaged_recipe(tmp_path, capsys):

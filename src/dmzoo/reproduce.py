@@ -19,7 +19,7 @@ import csv
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -95,7 +95,7 @@ class Experiment:
     name: str
     config: str | os.PathLike
     overrides: dict[str, Any] = field(default_factory=dict)
-    test_datamodule: Any = None
+    test_datamodule: Callable[[], L.LightningDataModule] | None = None
     callbacks: list[L.Callback] = field(default_factory=list)
 
     @property
