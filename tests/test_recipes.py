@@ -192,8 +192,9 @@ def test_recipe_and_dmzoo_fit_resolve_the_identical_run(tmp_path, capsys):
     for config in (recipe, fit):  # output folders differ by design
         config["trainer"].pop("default_root_dir")
         config["checkpoint"].pop("dirpath", None)  # a link target: print_config leaves it out
-    assert recipe["checkpoint"].pop("enable_version_counter") is False  # a recipe overwrites its last.ckpt
-    fit["checkpoint"].pop("enable_version_counter")
+    for key, value in (("enable_version_counter", False), ("save_top_k", 0)):  # a recipe keeps last.ckpt only
+        assert recipe["checkpoint"].pop(key) == value
+        fit["checkpoint"].pop(key)
     assert fit.pop("ckpt_path") is None and fit.pop("weights_only") is None
     assert recipe == fit
     assert fit["seed_everything"] == 0 and fit["model"]["init_args"]["channels_last"] is True

@@ -201,9 +201,10 @@ def trained_weights(model: str, checkpoint: str) -> dict[str, Any]:
 
 def experiment_overrides(experiment: Experiment, run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
     """All overrides of one run: the recipe's, the experiment's, its directory and ``--checkpoint``."""
-    # CheckpointOnException writes last.ckpt behind ModelCheckpoint's back: overwrite it, no last-v1.ckpt
+    # Only last.ckpt, written when training ends (so a resume repeats no epoch) and overwritten
+    # even when CheckpointOnException wrote it: no last-v1.ckpt.
     overrides = {**args.overrides, **experiment.overrides, "trainer.default_root_dir": os.fspath(run_dir),
-                 "checkpoint.enable_version_counter": False}
+                 "checkpoint.save_top_k": 0, "checkpoint.enable_version_counter": False}
     if getattr(args, "checkpoint", None):
         model = overrides.get("model.init_args.model") or resolve_config(experiment.config)["model"]["init_args"]["model"]
         overrides.update({f"model.init_args.{k}": v for k, v in trained_weights(model, args.checkpoint).items()})
