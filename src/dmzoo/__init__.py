@@ -20,10 +20,12 @@ _LAZY = {
     "list_models": "dmzoo.models",
     "register_model": "dmzoo.models",
     "DepthCompletionModule": "dmzoo.module",
+    "run": "dmzoo.reproduce",
 }
 #: Subpackages reachable as attributes (``dmzoo.models``) without an import of their own.
 _SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "export",
-               "inference", "losses", "metrics", "models", "module", "plugins", "precision", "reproduce")
+               "inference", "losses", "metrics", "models", "module", "plugins", "precision",
+               "recipes", "reproduce")
 __all__ = sorted(_LAZY)
 
 
