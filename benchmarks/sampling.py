@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 
 from dmzoo.data.io import resize_depth, resize_rgb  # noqa: E402
 from dmzoo.data.sample import load_motorcycle  # noqa: E402
-from dmzoo.data.sampling import SegmentationCache, build_emulator, seeded_rng  # noqa: E402
+from dmzoo.data.emulation import SegmentationCache, build_emulator, seeded_rng  # noqa: E402
 
 HEIGHT, WIDTH = 256, 320
 

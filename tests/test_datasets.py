@@ -19,7 +19,7 @@ from dmzoo.data.io import DataError, read_depth_png, resize_depth
 from dmzoo.data.kitti import KittiDepthCompletionDataModule
 from dmzoo.data.matterport import MatterportDataModule
 from dmzoo.data.nyuv2 import NYUv2DataModule, is_matlab_v73, read_splits
-from dmzoo.data.sampling import seeded_rng
+from dmzoo.data.emulation import seeded_rng
 from dmzoo.data.scannet import (ScanNetDataModule, read_test_list, select_test_frames, split_scenes,
                                 write_test_list)
 

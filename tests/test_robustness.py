@@ -88,7 +88,7 @@ def test_a_crafted_checkpoint_runs_no_code_through_any_entry_point(tmp_path, cap
 
 
 def test_a_planted_segmentation_cache_file_runs_no_code(tmp_path):
-    from dmzoo.data.sampling import FelzenszwalbSegmenter, SegmentationCache
+    from dmzoo.data.emulation import FelzenszwalbSegmenter, SegmentationCache
 
     marker = tmp_path / "payload_ran"
     cache = SegmentationCache(directory=tmp_path / "cache")

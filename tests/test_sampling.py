@@ -1,4 +1,4 @@
-"""Tests of sensor emulation (dmzoo.data.sampling) and hole statistics (dmzoo.data.holes)."""
+"""Tests of sensor emulation (dmzoo.data.emulation) and hole statistics (dmzoo.data.emulation.holes)."""
 from __future__ import annotations
 
 import pickle
@@ -8,10 +8,10 @@ import albumentations as A
 import numpy as np
 import pytest
 
-from dmzoo.data.holes import compare_hole_maps, hole_statistics
+from dmzoo.data.emulation.holes import compare_hole_maps, hole_statistics
 from dmzoo.data.io import resize_depth, resize_rgb
 from dmzoo.data.sample import load_motorcycle
-from dmzoo.data.sampling import (
+from dmzoo.data.emulation import (
     BlurredNoiseCorruption,
     ComposeEmulators,
     EmulateSensor,

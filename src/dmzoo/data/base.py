@@ -19,7 +19,7 @@ Input modes (``input_mode`` for training, ``eval_input_mode`` for val/test/predi
                            the real sensor depth (the paper's strategy for data without dense
                            ground truth: the network learns to fill the emulated holes).
 
-Emulated holes come from :mod:`dmzoo.data.sampling` (``emulator`` is a name for
+Emulated holes come from :mod:`dmzoo.data.emulation` (``emulator`` is a name for
 ``build_emulator`` plus ``emulator_kwargs``, or any callable with the emulator signature). The
 training split draws a fresh corruption on every visit of a frame; val/test/predict draw
 ``seeded_rng(seed, index)``, so an evaluation sees the same corruption on every run.
@@ -50,14 +50,13 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from dmzoo.data.augment import AugmentationConfig, CropAnchor, JointAugmentation, crop_origin
+from dmzoo.data.emulation import Emulator, build_emulator, seeded_rng
 from dmzoo.data.io import PLAUSIBLE_DEPTH_M, DataError, check_depth_plausible, require_dir
 
 InputMode = Literal["sensor", "emulate_from_gt", "emulate_from_sensor"]
 INPUT_MODES: tuple[str, ...] = ("sensor", "emulate_from_gt", "emulate_from_sensor")
 MetricKind = Literal["indoor", "kitti"]
 Split = Literal["train", "val", "test", "predict"]
-Emulator = Callable[..., np.ndarray]
-"""``emulator(rgb HxWx3 uint8, depth HxW float32 metres, rng, key=None) -> HxW float32``."""
 
 MAX_LISTED_PROBLEMS = 5
 log = logging.getLogger(__name__)
@@ -160,10 +159,8 @@ def resolve_emulator(emulator: str | Emulator, emulator_kwargs: Mapping[str, Any
                              "callable or pass the emulator by name")
         return emulator
     if not isinstance(emulator, str):
-        raise ValueError(f"emulator must be a name for dmzoo.data.sampling.build_emulator or a "
+        raise ValueError(f"emulator must be a name for dmzoo.data.emulation.build_emulator or a "
                          f"callable, got {type(emulator).__name__}")
-    from dmzoo.data.sampling import build_emulator
-
     return build_emulator(emulator, **kwargs)
 
 
@@ -284,7 +281,7 @@ class DepthCompletionDataset(Dataset):
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         index, raw = self._load_or_skip(index)
-        rng = self._training_rng() if self.train else _evaluation_rng(self.seed, index)
+        rng = self._training_rng() if self.train else seeded_rng(self.seed, index)
         depth, target = self._input_and_target(raw, rng)
         rgb = raw.rgb
         if self.crop is not None:
@@ -331,12 +328,6 @@ def rgb_to_tensor(rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(out)
 
 
-def _evaluation_rng(seed: int, index: int) -> np.random.Generator:
-    from dmzoo.data.sampling import seeded_rng
-
-    return seeded_rng(seed, index)
-
-
 def holdout_indices(count: int, fraction: float) -> list[int]:
     """Positions held out from ``count`` sorted items: ``round(count * fraction)``, evenly spread.
 
@@ -359,7 +350,7 @@ class DepthDataModule(L.LightningDataModule):
         root: the dataset folder; it must exist.
         input_mode: input/target mode for training (see the module doc).
         eval_input_mode: mode for val/test/predict; None = same as ``input_mode``.
-        emulator: emulator name for ``dmzoo.data.sampling.build_emulator`` or a callable.
+        emulator: emulator name for ``dmzoo.data.emulation.build_emulator`` or a callable.
         emulator_kwargs: keyword arguments for ``build_emulator``.
         augment: True = default :class:`AugmentationConfig`, False = off, or a config.
         train_crop: (H, W) crop of training frames, or None.
@@ -381,9 +372,11 @@ class DepthDataModule(L.LightningDataModule):
     dataset_name: ClassVar[str] = "dataset"
     metric_kind: ClassVar[MetricKind] = "indoor"
     cli_name: ClassVar[str] = "dataset"
-    """The name ``dmzoo verify-data`` knows this dataset by."""
+    """The name ``dmzoo verify-data`` knows this dataset by (set by ``register_datamodule``)."""
+    needs_root: ClassVar[bool] = True
+    """False for data shipped with a package (the embedded sample): ``root`` is then None."""
 
-    def __init__(self, root: str | os.PathLike, *, input_mode: InputMode = "sensor",
+    def __init__(self, root: str | os.PathLike | None, *, input_mode: InputMode = "sensor",
                  eval_input_mode: InputMode | None = None, emulator: str | Emulator = "felzenszwalb",
                  emulator_kwargs: Mapping[str, Any] | None = None,
                  augment: bool | AugmentationConfig = True, train_crop: Sequence[int] | None = None,
@@ -397,7 +390,7 @@ class DepthDataModule(L.LightningDataModule):
         # so checkpoints and CLI configs say which data a model was trained on.
         self.save_hyperparameters()
         self.root = require_dir(root, f"{self.dataset_name} root",
-                                f"pass the folder that holds the {self.dataset_name} data")
+                                f"pass the folder that holds the {self.dataset_name} data") if self.needs_root else None
         self.input_mode = check_input_mode(input_mode)
         self.eval_input_mode = check_input_mode(eval_input_mode or input_mode, "eval_input_mode")
         if callable(emulator) and emulator_kwargs:
@@ -468,6 +461,10 @@ class DepthDataModule(L.LightningDataModule):
                 raise ValueError(f"{self.dataset_name} has no ground truth, so {field_name}={mode!r} is "
                                  "impossible; use 'emulate_from_sensor' (sensor depth as the target)")
 
+    def evaluation_seed(self, split: str) -> int:
+        """The seed of ``split``'s corruptions: ``seeded_rng(seed, index)`` per evaluation frame."""
+        return self.seed
+
     def mode_for(self, split: str) -> str:
         """The input mode used on ``split``."""
         return self.input_mode if split == "train" else self.eval_input_mode
@@ -492,7 +489,7 @@ class DepthDataModule(L.LightningDataModule):
         dataset = DepthCompletionDataset(
             discovery.source, input_mode=mode,
             emulator=self.emulator if mode.startswith("emulate") else None, train=train,
-            seed=self.seed, augmentation=self.augmentation if train else None,
+            seed=self.evaluation_seed(split), augmentation=self.augmentation if train else None,
             crop=self.train_crop if train else self.eval_crop, crop_anchor=self.crop_anchor,
             require_gt=self.requires_gt(split), dataset_name=f"{self.dataset_name} ({split})",
             depth_range=self.depth_range, skip_bad_frames=self.skip_bad_frames)

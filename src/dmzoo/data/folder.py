@@ -28,6 +28,7 @@ from dmzoo.data.io import (DataError, check_sizes, read_depth_array, read_rgb, r
                            resize_rgb)
 from dmzoo.data.layouts import open_capture, split_capture
 from dmzoo.data.layouts.base import Grid
+from dmzoo.data.registry import register_datamodule
 
 RGB_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEPTH_SUFFIXES = (".png", ".tif", ".tiff", ".npy")
@@ -83,6 +84,7 @@ class FolderSource(FrameListSource):
                          key=os.fspath(frame.rgb))
 
 
+@register_datamodule("folder")
 class RGBDFolderDataModule(DepthDataModule):
     """Your own RGB-D frames, for fine-tuning and evaluation.
 
@@ -115,7 +117,6 @@ class RGBDFolderDataModule(DepthDataModule):
 
     dataset_name = "RGB-D folder"
     metric_kind = "indoor"
-    cli_name = "folder"
 
     def __init__(self, root: str | os.PathLike, *, depth_scale: float | None = None, gt_scale: float | None = None,
                  image_size: tuple[int, int] | None = None, resize_rgb_to_depth: bool = False,

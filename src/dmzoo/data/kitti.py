@@ -27,6 +27,7 @@ from typing import Any, Literal
 from dmzoo.data.augment import FLIP_ONLY, AugmentationConfig
 from dmzoo.data.base import DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split
 from dmzoo.data.io import check_sizes, read_depth_png, read_rgb, require_dir
+from dmzoo.data.registry import register_datamodule
 
 KITTI_DEPTH_SCALE = 256.0
 """Stored PNG value of one metre."""
@@ -63,6 +64,7 @@ class KittiSource(FrameListSource):
         return RawSample(name=frame.name, rgb=rgb, sensor=sensor, gt=gt, key=os.fspath(frame.rgb))
 
 
+@register_datamodule("kitti")
 class KittiDepthCompletionDataModule(DepthDataModule):
     """KITTI depth completion: drives, the 1000-frame validation selection and the test set.
 
@@ -86,7 +88,6 @@ class KittiDepthCompletionDataModule(DepthDataModule):
 
     dataset_name = "KITTI depth completion"
     metric_kind = "kitti"
-    cli_name = "kitti"
 
     def __init__(self, root: str | os.PathLike, raw_root: str | os.PathLike | None = None, *,
                  cameras: tuple[str, ...] = CAMERAS, val_set: Literal["selection", "drives"] = "selection",

@@ -29,6 +29,7 @@ from typing import Any, Literal
 from dmzoo.data.base import DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split
 from dmzoo.data.io import (DataError, check_sizes, read_depth_png, read_rgb, require_file, resize_depth,
                            resize_rgb)
+from dmzoo.data.registry import register_datamodule
 
 MATTERPORT_DEPTH_SCALE = 4000.0
 """Stored PNG value of one metre (0.25 mm units)."""
@@ -98,6 +99,7 @@ class MatterportSource(FrameListSource):
                          gt=resize_depth(gt, self.image_size), key=os.fspath(frame.rgb))
 
 
+@register_datamodule("matterport")
 class MatterportDataModule(DepthDataModule):
     """Matterport3D in Huang et al.'s or Zhang's layout, at 256x320 (H x W).
 
@@ -116,7 +118,6 @@ class MatterportDataModule(DepthDataModule):
 
     dataset_name = "Matterport3D"
     metric_kind = "indoor"
-    cli_name = "matterport"
 
     def __init__(self, root: str | os.PathLike, *, layout: Layout = "auto",
                  train_list: str | os.PathLike | None = None, val_list: str | os.PathLike | None = None,

@@ -29,6 +29,7 @@ import numpy as np
 from dmzoo.data.base import DepthDataModule, Discovery, FrameSource, Problem, RawSample, Split
 from dmzoo.data.io import (DataError, DepthInterpolation, check_depth, require_dir, require_file, resize_depth,
                            resize_rgb_bilinear)
+from dmzoo.data.registry import register_datamodule
 
 Protocol = Literal["semi_dense", "sparse"]
 
@@ -200,6 +201,7 @@ class NYUv2SparseSource(FrameSource):
                          gt=np.ascontiguousarray(depth[rows, cols]), key=os.fspath(path))
 
 
+@register_datamodule("nyuv2")
 class NYUv2DataModule(DepthDataModule):
     """NYU Depth v2 under the paper's semi-dense protocol or the sparse 500-point protocol.
 
@@ -223,7 +225,6 @@ class NYUv2DataModule(DepthDataModule):
 
     dataset_name = "NYUv2"
     metric_kind = "indoor"
-    cli_name = "nyuv2"
 
     _PROTOCOL_DEFAULTS: dict[str, dict[str, Any]] = {
         "semi_dense": {"input_mode": "emulate_from_sensor", "eval_input_mode": "sensor",

@@ -5,30 +5,29 @@ ground-truth disparity, both downsampled x4 from the full-size set; non-finite d
 pixels without ground truth (about 7 %). Depth follows from the calibration scaled by the same
 factor: ``depth_mm = baseline * focal / (disparity + doffs)``.
 
-:class:`MotorcycleDataModule` serves it for training and evaluation. Training crops come from the
-left part of the image; validation and test use the right part, which no training crop overlaps.
-The sensor input is emulated from the ground truth (the paper's Felzenszwalb strategy by default);
+:class:`MotorcycleDataModule` serves it through the shared :class:`~dmzoo.data.base.DepthDataModule`
+pipeline like every dataset: its frame source is one region of the image. Training crops come
+from the left part; validation and test use the right part, which no training crop overlaps. The
+sensor input is emulated from the ground truth (the paper's Felzenszwalb strategy by default);
 evaluation corruptions are fixed by a seed per view, training draws a fresh one on every visit.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from functools import lru_cache
 from typing import Any
 
-import lightning as L
 import numpy as np
-import torch
-from torch.utils.data import DataLoader, Dataset
 
-from dmzoo.data.sampling import build_emulator, seeded_rng
+from dmzoo.data.augment import FLIP_ONLY
+from dmzoo.data.base import DepthCompletionDataset, DepthDataModule, Discovery, FrameSource, RawSample, Split
+from dmzoo.data.emulation import Emulator
+from dmzoo.data.registry import register_datamodule
 
 #: Calibration of Middlebury 2014 Motorcycle at scikit-image's x4-downsampled resolution.
 FOCAL_PX = 994.978
 DOFFS_PX = 31.086
 BASELINE_MM = 193.001
-
-Emulator = Callable[..., np.ndarray]
 
 
 @lru_cache(maxsize=1)
@@ -50,53 +49,30 @@ def load_motorcycle() -> tuple[np.ndarray, np.ndarray]:
     return _load()
 
 
-def as_item(rgb: np.ndarray, sensor: np.ndarray, gt: np.ndarray, name: str) -> dict[str, Any]:
-    """One sample in the batch convention: CHW float tensors, RGB in [0, 1], depths in metres."""
-    return {"rgb": torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float() / 255.0,
-            "depth": torch.from_numpy(np.ascontiguousarray(sensor, dtype=np.float32))[None],
-            "gt": torch.from_numpy(np.ascontiguousarray(gt, dtype=np.float32))[None],
-            "name": name}
+class RegionSource(FrameSource):
+    """``length`` visits of one image region: every frame is the region, cached under ``key``."""
 
+    has_sensor = False
 
-class MotorcycleRegion(Dataset):
-    """Samples from one region of the Motorcycle image.
-
-    Training (``crop_size`` set): each item is a fresh sensor emulation of the whole region (its
-    segmentation cached under ``key``), then a random crop and horizontal flip. Evaluation
-    (``crop_size`` None): item ``i`` is the whole region with the corruption drawn from
-    ``seeded_rng(seed, i)``, identical on every run.
-    """
-
-    def __init__(self, rgb: np.ndarray, gt: np.ndarray, emulator: Emulator, length: int,
-                 key: str, crop_size: tuple[int, int] | None = None, seed: int = 0) -> None:
-        if crop_size is not None and (crop_size[0] > rgb.shape[0] or crop_size[1] > rgb.shape[1]):
-            raise ValueError(f"crop_size {crop_size} (H, W) is larger than the {key} region "
-                             f"{rgb.shape[:2]}; choose a smaller crop_size")
-        self.rgb, self.gt, self.emulator = rgb, gt, emulator
-        self.length, self.key, self.crop_size, self.seed = length, key, crop_size, seed
+    def __init__(self, rgb: np.ndarray, gt: np.ndarray, key: str, length: int) -> None:
+        self.rgb, self.gt, self.key, self.length = rgb, gt, key, int(length)
 
     def __len__(self) -> int:
         return self.length
 
-    def __getitem__(self, index: int) -> dict[str, Any]:
-        if self.crop_size is None:
-            sensor = self.emulator(self.rgb, self.gt, seeded_rng(self.seed, index), key=self.key)
-            return as_item(self.rgb, sensor, self.gt, f"{self.key}/{index}")
-        # Seeded from torch so that lightning.seed_everything and worker seeding apply.
-        rng = np.random.default_rng(int(torch.randint(0, 2**62, ())))
-        sensor = self.emulator(self.rgb, self.gt, rng, key=self.key)
-        h, w = self.crop_size
-        y = int(rng.integers(0, self.rgb.shape[0] - h + 1))
-        x = int(rng.integers(0, self.rgb.shape[1] - w + 1))
-        crop = (slice(y, y + h), slice(x, x + w))
-        rgb, sensor, gt = self.rgb[crop], sensor[crop], self.gt[crop]
-        if rng.random() < 0.5:
-            rgb, sensor, gt = rgb[:, ::-1], sensor[:, ::-1], gt[:, ::-1]
-        return as_item(rgb, sensor, gt, f"{self.key}/{index}@{y},{x}")
+    def name(self, index: int) -> str:
+        return f"{self.key}/{index}"
+
+    def load(self, index: int) -> RawSample:
+        return RawSample(name=self.name(index), rgb=self.rgb, sensor=None, gt=self.gt, key=self.key)
 
 
-class MotorcycleDataModule(L.LightningDataModule):
-    """The embedded Middlebury sample as a LightningDataModule.
+@register_datamodule("sample")
+class MotorcycleDataModule(DepthDataModule):
+    """The embedded Middlebury sample as a :class:`~dmzoo.data.base.DepthDataModule`.
+
+    Input mode ``emulate_from_gt``; training items are random crops with a horizontal flip,
+    evaluation items the whole held-out region (batch 1).
 
     Args:
         crop_size: training crop (H, W) in pixels.
@@ -105,52 +81,46 @@ class MotorcycleDataModule(L.LightningDataModule):
         eval_views: evaluation samples: the held-out region under this many fixed corruptions.
         holdout_fraction: share of the image width, on the right, kept for validation and test.
         gap: columns between the two regions, so that no training crop touches the held-out one.
-        emulator: sensor emulation name (see ``dmzoo.data.sampling.list_emulators``) or callable.
+        emulator: sensor emulation name (see ``dmzoo.data.emulation.list_emulators``) or callable.
         emulator_kwargs: its parameters.
         seed: base seed of the evaluation corruptions (validation uses ``seed``, test ``seed + 1``).
         num_workers: DataLoader workers.
     """
 
+    dataset_name = "Motorcycle sample"
     metric_kind = "indoor"
+    needs_root = False
 
     def __init__(self, crop_size: tuple[int, int] = (128, 160), batch_size: int = 4,
                  samples_per_epoch: int = 64, eval_views: int = 4, holdout_fraction: float = 0.25,
                  gap: int = 16, emulator: str | Emulator = "felzenszwalb",
                  emulator_kwargs: Mapping[str, Any] | None = None, seed: int = 0,
                  num_workers: int = 0) -> None:
-        super().__init__()
         if not 0.05 <= holdout_fraction <= 0.5:
             raise ValueError(f"holdout_fraction must be in [0.05, 0.5], got {holdout_fraction}")
         if len(crop_size) != 2 or min(crop_size) < 1:
             raise ValueError(f"crop_size must be (height, width) with positive ints, got {tuple(crop_size)}")
-        self.save_hyperparameters(ignore=["emulator"] if callable(emulator) else None)
-        self.emulator = (build_emulator(emulator, **dict(emulator_kwargs or {}))
-                         if isinstance(emulator, str) else emulator)
+        super().__init__(None, input_mode="emulate_from_gt", emulator=emulator, emulator_kwargs=emulator_kwargs,
+                         augment=FLIP_ONLY, train_crop=crop_size, batch_size=batch_size, eval_batch_size=1,
+                         num_workers=num_workers, seed=seed)
         rgb, gt = load_motorcycle()
-        width = rgb.shape[1]
-        split = int(round(width * (1 - holdout_fraction)))
+        split = int(round(rgb.shape[1] * (1 - holdout_fraction)))
         self.train_region = (rgb[:, : split - gap], gt[:, : split - gap])
         self.eval_region = (rgb[:, split:], gt[:, split:])
         self.split_column = split
 
-    def _eval_set(self, seed: int) -> MotorcycleRegion:
-        return MotorcycleRegion(*self.eval_region, self.emulator, self.hparams.eval_views,
-                                key="motorcycle-heldout", seed=seed)
+    def evaluation_seed(self, split: str) -> int:
+        """Validation draws from ``seed``, test and predict from ``seed + 1``."""
+        return self.seed + (split in ("test", "predict"))
 
-    def train_dataloader(self) -> DataLoader:
-        data = MotorcycleRegion(*self.train_region, self.emulator, self.hparams.samples_per_epoch,
-                                key="motorcycle-train", crop_size=tuple(self.hparams.crop_size))
-        return DataLoader(data, batch_size=self.hparams.batch_size, shuffle=True, drop_last=True,
-                          num_workers=self.hparams.num_workers,
-                          persistent_workers=self.hparams.num_workers > 0)
+    def discover(self, split: Split) -> Discovery:
+        if split == "train":
+            return Discovery(RegionSource(*self.train_region, "motorcycle-train", self.hparams.samples_per_epoch))
+        return Discovery(RegionSource(*self.eval_region, "motorcycle-heldout", self.hparams.eval_views))
 
-    def val_dataloader(self) -> DataLoader:
-        return DataLoader(self._eval_set(self.hparams.seed), batch_size=1,
-                          num_workers=self.hparams.num_workers)
-
-    def test_dataloader(self) -> DataLoader:
-        return DataLoader(self._eval_set(self.hparams.seed + 1), batch_size=1,
-                          num_workers=self.hparams.num_workers)
-
-    def predict_dataloader(self) -> DataLoader:
-        return self.test_dataloader()
+    def build_dataset(self, split: Split) -> DepthCompletionDataset:
+        region = self.train_region[0].shape[:2]
+        if split == "train" and (self.train_crop[0] > region[0] or self.train_crop[1] > region[1]):
+            raise ValueError(f"crop_size {self.train_crop} (H, W) is larger than the motorcycle-train region "
+                             f"{region}; choose a smaller crop_size")
+        return super().build_dataset(split)

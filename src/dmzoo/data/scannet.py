@@ -31,6 +31,7 @@ from dmzoo.data.base import (DepthDataModule, Discovery, FrameListSource, Proble
                              holdout_indices)
 from dmzoo.data.io import (DataError, check_sizes, read_depth_png, read_rgb, require_dir, require_file,
                            resize_depth, resize_rgb)
+from dmzoo.data.registry import register_datamodule
 
 SCANNET_DEPTH_SCALE = 1000.0
 """SensReader depth PNGs are millimetres."""
@@ -163,6 +164,7 @@ class ScanNetSource(FrameListSource):
                          gt=gt, key=os.fspath(frame.rgb))
 
 
+@register_datamodule("scannet")
 class ScanNetDataModule(DepthDataModule):
     """ScanNet SensReader exports with Zhang's rendered ground truth.
 
@@ -187,7 +189,6 @@ class ScanNetDataModule(DepthDataModule):
 
     dataset_name = "ScanNet"
     metric_kind = "indoor"
-    cli_name = "scannet"
 
     def __init__(self, root: str | os.PathLike, *, test_fraction: float = 0.2, run_length: int = 20,
                  test_list: str | os.PathLike | None = None, train_frame_step: int = 1,

@@ -21,18 +21,9 @@ import numpy as np
 from torch.utils.data import DataLoader, Dataset
 
 from dmzoo.data.base import DepthDataModule, FrameSource, Problem
-from dmzoo.data.folder import RGBDFolderDataModule
 from dmzoo.data.io import DataError, check_depth_plausible
-from dmzoo.data.kitti import KittiDepthCompletionDataModule
 from dmzoo.data.layouts import LAYOUTS
-from dmzoo.data.matterport import MatterportDataModule
-from dmzoo.data.nyuv2 import NYUv2DataModule
-from dmzoo.data.scannet import ScanNetDataModule
-
-DATAMODULES: dict[str, type[DepthDataModule]] = {
-    cls.cli_name: cls for cls in (MatterportDataModule, ScanNetDataModule, NYUv2DataModule,
-                                  KittiDepthCompletionDataModule, RGBDFolderDataModule)
-}
+from dmzoo.data.registry import get_datamodule, list_datamodules
 PLAUSIBLE_MEDIAN_M = {"indoor": (0.1, 20.0), "kitti": (1.0, 100.0)}
 """Range of a frame-median depth in metres outside which the unit is probably wrong."""
 
@@ -200,7 +191,7 @@ def parse_option(text: str) -> tuple[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dmzoo verify-data", description=__doc__.splitlines()[0])
-    parser.add_argument("dataset", choices=sorted([*DATAMODULES, *LAYOUTS]),
+    parser.add_argument("dataset", choices=sorted([*list_datamodules(), *LAYOUTS]),
                         help="which dataset layout to expect; a capture layout name (tum, stray, ...) "
                              "means the folder DataModule with that layout")
     parser.add_argument("root", help="the dataset root folder")
@@ -220,7 +211,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         options = dict(parse_option(text) for text in args.option)
         if args.dataset in LAYOUTS:
             options["layout"] = args.dataset
-        datamodule = DATAMODULES.get(args.dataset, RGBDFolderDataModule)(args.root, **options)
+        cls = get_datamodule("folder" if args.dataset in LAYOUTS else args.dataset)
+        datamodule = cls(args.root, **options) if cls.needs_root else cls(**options)
     except (ValueError, TypeError) as error:
         print(f"error: {error}", file=out)
         return 2
