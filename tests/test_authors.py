@@ -84,8 +84,8 @@ def test_the_three_checkpoint_formats_load(tmp_path, authors_inputs, authors_fil
     plain = tmp_path / "plain.pth"
     torch.save(dmzoo.create_model("dm_lrn_b0", checkpoint_path=ckpt).state_dict(), plain)
     models = [dmzoo.create_model("dm_lrn_b0", checkpoint_path=p) for p in (ckpt, plain)]
-    models.append(dmzoo.DepthCompletionModule.load_from_checkpoint(ckpt).model)
-    models.append(dmzoo.DepthCompletionModule(model="dm_lrn_b0",
+    models.append(dmzoo.DepthCompletionSystem.load_from_checkpoint(ckpt).model)
+    models.append(dmzoo.DepthCompletionSystem(model="dm_lrn_b0",
                                               init_weights=str(authors_files / "dm_lrn_b0.pth")).model)
     for model in models:
         with torch.no_grad():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from dmzoo import DepthCompletionModule
+from dmzoo import DepthCompletionSystem
 from dmzoo.callbacks import BatchNormSchedule, batch_norm_layers, depth_panel
 from dmzoo.data.sample import MotorcycleDataModule
 
@@ -27,7 +27,7 @@ class Snapshots(L.Callback):
 
 def fit(tmp_path, callbacks, epochs=3):
     L.seed_everything(0)
-    module = DepthCompletionModule(model="lrn_b0", lr=1e-2)
+    module = DepthCompletionSystem(model="lrn_b0", lr=1e-2)
     initial = torch.cat([m.running_mean for m in batch_norm_layers(module) if m.weight is not None]).clone()
     data = MotorcycleDataModule(crop_size=(48, 64), batch_size=2, samples_per_epoch=4, eval_views=1,
                                 emulator="uniform", emulator_kwargs={"num_points": 300})
@@ -63,9 +63,9 @@ def test_schedule_rejects_bad_arguments():
     with pytest.raises(ValueError, match="finetune_epochs must be an int >= 0"):
         BatchNormSchedule(finetune_epochs=-1)
     with pytest.raises(ValueError, match="submodule 'model.nothing' not found"):
-        BatchNormSchedule(submodule="model.nothing").layers(DepthCompletionModule(model="lrn_b0"))
-    encoder_only = BatchNormSchedule(submodule="model.encoder").layers(DepthCompletionModule(model="dm_lrn_b0"))
-    everything = BatchNormSchedule().layers(DepthCompletionModule(model="dm_lrn_b0"))
+        BatchNormSchedule(submodule="model.nothing").layers(DepthCompletionSystem(model="lrn_b0"))
+    encoder_only = BatchNormSchedule(submodule="model.encoder").layers(DepthCompletionSystem(model="dm_lrn_b0"))
+    everything = BatchNormSchedule().layers(DepthCompletionSystem(model="dm_lrn_b0"))
     assert 0 < len(encoder_only) < len(everything)
 
 

@@ -3,13 +3,13 @@ import lightning as L
 import pytest
 import torch
 
-from dmzoo import DepthCompletionModule
+from dmzoo import DepthCompletionSystem
 from dmzoo.data.sample import MotorcycleDataModule
 
 
 def run_test(tmp_path, devices):
     torch.manual_seed(0)
-    module = DepthCompletionModule(model="lrn_b0")
+    module = DepthCompletionSystem(model="lrn_b0")
     module.load_state_dict(torch.load(tmp_path / "weights.pt"))
     data = MotorcycleDataModule(eval_views=4, holdout_fraction=0.1, emulator="uniform",
                                 emulator_kwargs={"num_points": 400})
@@ -22,7 +22,7 @@ def run_test(tmp_path, devices):
 
 def test_two_process_ddp_test_metrics_match_one_process(tmp_path):
     torch.manual_seed(0)
-    torch.save(DepthCompletionModule(model="lrn_b0").state_dict(), tmp_path / "weights.pt")
+    torch.save(DepthCompletionSystem(model="lrn_b0").state_dict(), tmp_path / "weights.pt")
     single = run_test(tmp_path, devices=1)
     ddp = run_test(tmp_path, devices=2)
     assert set(ddp) == set(single) and "test/rmse" in single

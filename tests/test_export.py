@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import dmzoo
-from dmzoo import DepthCompletionModule
+from dmzoo import DepthCompletionSystem
 from dmzoo.cli import main
 from dmzoo.export import ExportableDepthModel, export_onnx, export_torchscript
 from dmzoo.losses import align_median_log_depth
@@ -58,7 +58,7 @@ def test_torchscript_trace_matches_pytorch_at_odd_sizes(tmp_path, dm_lrn):
 
 def test_export_command_writes_torchscript_of_a_checkpoint(tmp_path, capsys):
     torch.manual_seed(0)
-    module = DepthCompletionModule(model="lrn_b0")
+    module = DepthCompletionSystem(model="lrn_b0")
     checkpoint = tmp_path / "run.ckpt"
     torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams),
                 "pytorch-lightning_version": "2.6.0"}, checkpoint)
@@ -74,5 +74,5 @@ def test_export_command_writes_torchscript_of_a_checkpoint(tmp_path, capsys):
 
 
 def test_export_wrapper_rejects_a_foreign_module():
-    with pytest.raises(ValueError, match="export needs a dmzoo DepthCompletionModel"):
+    with pytest.raises(ValueError, match="export needs a dmzoo DepthCompletionNet"):
         ExportableDepthModel(torch.nn.Conv2d(4, 1, 3))

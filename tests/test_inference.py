@@ -4,14 +4,14 @@ import pytest
 import torch
 from PIL import Image
 
-from dmzoo import DepthCompletionModule
+from dmzoo import DepthCompletionSystem
 from dmzoo.inference import Intrinsics, complete, predict_folder
 
 
 @pytest.fixture(scope="module")
 def module():
     torch.manual_seed(0)
-    return DepthCompletionModule(model="lrn_b0").eval()
+    return DepthCompletionSystem(model="lrn_b0").eval()
 
 
 def frame(seed, height=40, width=56):

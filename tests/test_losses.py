@@ -21,7 +21,7 @@ from dmzoo.losses import (
     register_loss,
 )
 from dmzoo.losses import registry as registry_module
-from dmzoo.losses.sorting import argsort_rows
+from dmzoo.ops import argsort_rows
 
 SHIPPED = ["berhu", "l1", "l2", "log_l1", "log_l2", "pairwise_log_l1", "pairwise_log_l2"]
 

@@ -1,4 +1,4 @@
-"""The model zoo: registry, architecture facts from DESIGN.md, shapes, errors and weights."""
+"""The model zoo: registry, architecture facts from the paper and the authors' code (docs/models.md), shapes, errors and weights."""
 import huggingface_hub.constants
 import pytest
 import timm
@@ -7,10 +7,10 @@ import torch
 import dmzoo
 from dmzoo.models import DMLRN
 
-# DESIGN.md section 1: channels at strides 4, 8, 16, 32.
+# docs/models.md: channels at strides 4, 8, 16, 32.
 TAPS = {0: (24, 40, 112, 320), 1: (24, 40, 112, 320), 2: (24, 48, 120, 352),
         3: (32, 48, 136, 384), 4: (32, 56, 160, 448)}
-# DESIGN.md section 1: parameter counts of the authors' implementation, millions.
+# docs/models.md: parameter counts of the authors' implementation, millions.
 AUTHORS_PARAMS = {"dm_lrn": (9.182, 11.688, 12.799, 15.711, 22.369),
                   "lrn": (4.126, 6.632, 7.743, 10.654, 17.313)}
 NAMES = [f"{v}_b{b}" for v in ("lrn", "lrn_mask", "dm_lrn") for b in range(5)]

@@ -1,9 +1,9 @@
-"""DepthCompletionModule: training on the sample, metrics, checkpoint round trip."""
+"""DepthCompletionSystem: training on the sample, metrics, checkpoint round trip."""
 import lightning as L
 import pytest
 import torch
 
-from dmzoo import DepthCompletionModule
+from dmzoo import DepthCompletionSystem
 from dmzoo.data.sample import MotorcycleDataModule
 
 
@@ -27,7 +27,7 @@ def fixed_batch(dm):
 
 def test_two_epochs_lower_the_training_loss(tmp_path, datamodule):
     L.seed_everything(0)
-    module = DepthCompletionModule(model="dm_lrn_b0", loss="log_l1", lr=1e-3)
+    module = DepthCompletionSystem(model="dm_lrn_b0", loss="log_l1", lr=1e-3)
     batch = fixed_batch(datamodule)
 
     def loss():
@@ -45,7 +45,7 @@ def test_two_epochs_lower_the_training_loss(tmp_path, datamodule):
 
 def test_validation_logs_the_indoor_metrics_and_checkpoint_round_trip(tmp_path, datamodule):
     L.seed_everything(0)
-    module = DepthCompletionModule(model="lrn_b0", loss={"log_l1": 1.0, "l1": 0.5}, lr=1e-3)
+    module = DepthCompletionSystem(model="lrn_b0", loss={"log_l1": 1.0, "l1": 0.5}, lr=1e-3)
     t = trainer(tmp_path, max_epochs=1, limit_train_batches=2)
     t.fit(module, datamodule)
     logged = t.callback_metrics
@@ -55,7 +55,7 @@ def test_validation_logs_the_indoor_metrics_and_checkpoint_round_trip(tmp_path, 
     assert float(logged["val/rmse"]) > 0
     path = tmp_path / "round_trip.ckpt"
     t.save_checkpoint(path)
-    restored = DepthCompletionModule.load_from_checkpoint(path)
+    restored = DepthCompletionSystem.load_from_checkpoint(path)
     assert restored.hparams.model == "lrn_b0" and restored.hparams.loss == {"log_l1": 1.0, "l1": 0.5}
     batch = fixed_batch(datamodule)
     module.eval(), restored.eval()
@@ -66,14 +66,14 @@ def test_validation_logs_the_indoor_metrics_and_checkpoint_round_trip(tmp_path, 
 
 def test_test_metrics_are_deterministic(tmp_path, datamodule):
     L.seed_everything(0)
-    module = DepthCompletionModule(model="lrn_b0")
+    module = DepthCompletionSystem(model="lrn_b0")
     first = trainer(tmp_path).test(module, datamodule, verbose=False)
     second = trainer(tmp_path).test(module, datamodule, verbose=False)
     assert first == second and "test/rmse" in first[0]
 
 
 def test_median_alignment_uses_the_sensor_scale(datamodule):
-    module = DepthCompletionModule(model="lrn_b0", align_median=True).eval()
+    module = DepthCompletionSystem(model="lrn_b0", align_median=True).eval()
     batch = fixed_batch(datamodule)
     with torch.no_grad():
         log_depth = module.infer(batch["rgb"], batch["depth"])
@@ -83,7 +83,7 @@ def test_median_alignment_uses_the_sensor_scale(datamodule):
 
 
 def test_predict_step_returns_metres(datamodule):
-    module = DepthCompletionModule(model="lrn_b0").eval()
+    module = DepthCompletionSystem(model="lrn_b0").eval()
     batch = fixed_batch(datamodule)
     with torch.no_grad():
         out = module.predict_step(batch, 0)

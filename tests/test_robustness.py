@@ -19,7 +19,7 @@ import pytest
 import torch
 
 import dataset_fixtures as F
-from dmzoo import DepthCompletionModule, complete, create_model
+from dmzoo import DepthCompletionSystem, complete, create_model
 from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint, write_atomically
 from dmzoo.cli import main
 from dmzoo.data.folder import RGBDFolderDataModule
@@ -43,9 +43,9 @@ class Payload:
 
 
 def write_checkpoint(path: Path, model: str = "lrn_b0", extra: dict | None = None, **hparams) -> Path:
-    """A Lightning checkpoint of an untrained ``DepthCompletionModule`` (no Trainer needed)."""
+    """A Lightning checkpoint of an untrained ``DepthCompletionSystem`` (no Trainer needed)."""
     torch.manual_seed(0)
-    module = DepthCompletionModule(model=model)
+    module = DepthCompletionSystem(model=model)
     saved = {"epoch": 0, "global_step": 0, "pytorch-lightning_version": L.__version__,
              "state_dict": module.state_dict(),
              "hyper_parameters": {**dict(module.hparams), "_class_path": "dmzoo.module.DepthCompletionModule",
@@ -62,8 +62,8 @@ def test_a_crafted_checkpoint_runs_no_code_through_any_entry_point(tmp_path, cap
     F.write_rgbd_folder(frames, 1)
     rgb, depth = np.zeros((32, 48, 3), np.uint8), np.full((32, 48), 2.0, np.float32)
 
-    for load in (lambda: DepthCompletionModule.load_from_checkpoint(crafted),
-                 lambda: DepthCompletionModule.load_from_checkpoint(crafted, model="lrn_b0", weights_only=False),
+    for load in (lambda: DepthCompletionSystem.load_from_checkpoint(crafted),
+                 lambda: DepthCompletionSystem.load_from_checkpoint(crafted, model="lrn_b0", weights_only=False),
                  lambda: complete(rgb, depth, crafted)):
         with pytest.raises(CheckpointError, match=r"crafted\.ckpt. was not loaded: it refers to \S*exec"):
             load()
@@ -79,7 +79,7 @@ def test_a_crafted_checkpoint_runs_no_code_through_any_entry_point(tmp_path, cap
     for load in (lambda: create_model("lrn_b0", pretrained=str(tmp_path / "encoder.pth")),
                  lambda: create_model("lrn_b0", checkpoint_path=crafted),
                  lambda: create_model("lrn_b0", checkpoint_path=authors),
-                 lambda: DepthCompletionModule(model="lrn_b0", init_weights=str(authors))):
+                 lambda: DepthCompletionSystem(model="lrn_b0", init_weights=str(authors))):
         with pytest.raises(CheckpointError, match=r"was not loaded: it refers to \S*exec"):
             load()
     assert main(["convert", str(authors), str(tmp_path / "converted.ckpt")]) == 2
@@ -109,7 +109,7 @@ def test_a_checkpoint_naming_a_foreign_class_is_refused_before_any_import(tmp_pa
     assert "foreign.ckpt" in err and "names the class 'wave.Wave_read', which is not one of dmzoo's" in err
     assert "wave" not in sys.modules
     with pytest.raises(CheckpointError, match="wave.Wave_read"):
-        DepthCompletionModule.load_from_checkpoint(foreign)
+        DepthCompletionSystem.load_from_checkpoint(foreign)
 
 
 def test_a_model_setting_that_contradicts_the_checkpoint_is_an_error(tmp_path, capsys):
@@ -139,7 +139,7 @@ def test_unusable_checkpoints_name_the_file_and_what_was_expected(tmp_path, cont
     else:
         path.write_bytes(content)
     with pytest.raises(CheckpointError, match=re.escape(expected)) as error:
-        DepthCompletionModule.load_from_checkpoint(path)
+        DepthCompletionSystem.load_from_checkpoint(path)
     assert str(path) in str(error.value)
 
 
@@ -230,7 +230,7 @@ def test_a_fit_killed_during_a_save_resumes_from_the_newest_epoch_without_redoin
 
 
 def test_complete_never_moves_or_breaks_the_callers_model():
-    module = DepthCompletionModule(model="lrn_b0").eval()
+    module = DepthCompletionSystem(model="lrn_b0").eval()
     before = {k: v.clone() for k, v in module.state_dict().items()}
     rgb, depth = np.zeros((32, 48, 3), np.uint8), np.full((32, 48), 2.0, np.float32)
     with pytest.raises(Exception):
@@ -282,7 +282,7 @@ def test_uint8_float64_and_half_inputs_work_and_nan_or_0_255_rgb_are_called_out(
 
 def test_complete_needs_a_scale_for_integer_depth_and_refuses_implausible_units():
     torch.manual_seed(0)
-    module = DepthCompletionModule(model="lrn_b0").eval()
+    module = DepthCompletionSystem(model="lrn_b0").eval()
     rgb = np.random.default_rng(0).integers(0, 256, (32, 48, 3), dtype=np.uint8)
     millimetres = np.full((32, 48), 2000, np.uint16)
     millimetres[:4] = 65535  # the "no reading" marker
@@ -354,7 +354,7 @@ def test_all_zero_depth_is_not_usable_and_fails_its_frame_in_predict(tmp_path):
     files = F.write_rgbd_folder(tmp_path / "frames", 5)
     F.write_png16(files["frame_0002"]["depth"], np.zeros((48, 64), np.uint16))
     assert main(["verify-data", "folder", str(tmp_path / "frames")]) == 1
-    report = predict_folder(DepthCompletionModule(model="lrn_b0"), tmp_path / "frames", tmp_path / "out")
+    report = predict_folder(DepthCompletionSystem(model="lrn_b0"), tmp_path / "frames", tmp_path / "out")
     assert len(report.written) == 4 and report.failed[0].startswith("frame_0002: ")
     assert "no valid reading" in report.failed[0]
 
@@ -382,7 +382,7 @@ def test_bad_crop_and_opset_are_refused(tmp_path, capsys):
 
 
 def test_predict_step_names_the_frames_whose_depth_is_not_finite(tmp_path):
-    module = DepthCompletionModule.load_from_checkpoint(nan_checkpoint(tmp_path)).eval()
+    module = DepthCompletionSystem.load_from_checkpoint(nan_checkpoint(tmp_path)).eval()
     batch = {"rgb": torch.rand(2, 3, 32, 48), "depth": torch.rand(2, 1, 32, 48) + 1, "name": ["a", "b"]}
     with torch.no_grad(), pytest.raises(ValueError, match=r"frame\(s\) a, b of batch 0.*corrupt"):
         module.predict_step(batch, 0)

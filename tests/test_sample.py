@@ -15,7 +15,7 @@ def test_depth_follows_the_calibration():
     assert depth.shape == (500, 741) and depth.dtype == np.float32
     y, x = 250, 370
     assert np.isfinite(disparity[y, x])
-    # DESIGN.md: depth = baseline * focal / (disparity + doffs), 193.001 mm, 994.978 px, 31.086 px.
+    # Middlebury calibration (dmzoo.data.sample): depth = baseline * focal / (disparity + doffs), 193.001 mm, 994.978 px, 31.086 px.
     assert depth[y, x] == pytest.approx(193.001 * 994.978 / (disparity[y, x] + 31.086) / 1000, rel=1e-6)
     np.testing.assert_array_equal(depth == 0, ~np.isfinite(disparity))
     assert 2.0 < depth[depth > 0].min() and depth.max() < 5.1

@@ -19,12 +19,13 @@ _LAZY = {
     "create_model": "dmzoo.models",
     "list_models": "dmzoo.models",
     "register_model": "dmzoo.models",
-    "DepthCompletionModule": "dmzoo.module",
+    "DepthCompletionSystem": "dmzoo.module",
+    "DepthCompletionModule": "dmzoo.module",  # deprecated: DepthCompletionSystem
 }
 #: Subpackages reachable as attributes (``dmzoo.models``) without an import of their own.
 _SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "export",
                "inference", "losses", "metrics", "models", "module", "precision", "reproduce")
-__all__ = sorted(_LAZY)
+__all__ = sorted(set(_LAZY) - {"DepthCompletionModule"})
 
 
 def __getattr__(name: str) -> Any:

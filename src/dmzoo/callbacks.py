@@ -1,7 +1,7 @@
 """Lightning callbacks of the paper's training recipe: the batch-norm schedule and image panels.
 
 - :class:`BatchNormSchedule`: "we fine-tune [batch normalization's] parameters during the first
-  epoch only, and afterwards these parameters are fixed" (paper, section 4; DESIGN.md section 4).
+  epoch only, and afterwards these parameters are fixed" (paper, section 4; docs/design.md).
 - :class:`ValidationImagePanels`: every validation epoch, one panel per image
   (RGB | sensor | prediction | ground truth | |error|) sent to the logger.
 """
@@ -97,7 +97,7 @@ class BatchNormSchedule(L.Callback):
                     parameter.grad = None
 
 
-def _colourise(values: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
+def colourise(values: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
     """Map an (H, W) float array to (H, W, 3) uint8 with a matplotlib colour map; NaN -> black."""
     from matplotlib import colormaps
 
@@ -125,10 +125,10 @@ def depth_panel(rgb: torch.Tensor, sensor: torch.Tensor, pred: torch.Tensor, gt:
     error = np.where(valid, np.abs(pred_m - gt_m), np.nan)
     error_max = float(np.percentile(error[valid], 99)) if valid.any() else 1.0
     tiles = [image,
-             _colourise(np.where(sensor_m > 0, sensor_m, np.nan), vmin, vmax, cmap),
-             _colourise(pred_m, vmin, vmax, cmap),
-             _colourise(np.where(valid, gt_m, np.nan), vmin, vmax, cmap),
-             _colourise(error, 0.0, error_max, error_cmap)]
+             colourise(np.where(sensor_m > 0, sensor_m, np.nan), vmin, vmax, cmap),
+             colourise(pred_m, vmin, vmax, cmap),
+             colourise(np.where(valid, gt_m, np.nan), vmin, vmax, cmap),
+             colourise(error, 0.0, error_max, error_cmap)]
     return np.concatenate(tiles, axis=1)
 
 
@@ -172,7 +172,7 @@ class ValidationImagePanels(L.Callback):
             return
         if not isinstance(outputs, dict) or "log_depth" not in outputs:
             raise ValueError("ValidationImagePanels needs validation_step to return {'log_depth': "
-                             f"tensor}}, got {type(outputs).__name__}; use DepthCompletionModule or "
+                             f"tensor}}, got {type(outputs).__name__}; use DepthCompletionSystem or "
                              "return the log prediction from your validation_step")
         pred = outputs["log_depth"].float().exp()
         for i in range(min(pred.shape[0], self.num_images - len(self._panels))):

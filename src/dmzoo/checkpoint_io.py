@@ -94,7 +94,7 @@ def read_lightning_checkpoint(path: str | Path) -> dict[str, Any]:
     if class_path is not None and not (isinstance(class_path, str) and class_path.startswith(TRUSTED_CLASS_PREFIX)):
         raise CheckpointError(f"checkpoint {str(path)!r} names the class {class_path!r}, which is not one of "
                               f"dmzoo's; dmzoo imports only {TRUSTED_CLASS_PREFIX}* classes named by a file. "
-                              f"Use a checkpoint of dmzoo.module.DepthCompletionModule")
+                              f"Use a checkpoint of dmzoo.module.DepthCompletionSystem")
     return dict(checkpoint)
 
 

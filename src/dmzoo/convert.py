@@ -1,8 +1,8 @@
 """``dmzoo convert``: turn an authors' release file into a dmzoo checkpoint.
 
-The written file is what a finished ``dmzoo fit`` leaves: ``DepthCompletionModule``'s
+The written file is what a finished ``dmzoo fit`` leaves: ``DepthCompletionSystem``'s
 hyper-parameters and state dict in Lightning's layout, so ``dmzoo test|predict|export
---checkpoint``, ``dmzoo.complete`` and ``DepthCompletionModule.load_from_checkpoint`` all take it.
+--checkpoint``, ``dmzoo.complete`` and ``DepthCompletionSystem.load_from_checkpoint`` all take it.
 """
 from __future__ import annotations
 

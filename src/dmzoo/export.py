@@ -4,8 +4,8 @@ The exported graph takes ``rgb`` (N, 3, H, W) float32 in [0, 1] and ``depth`` (N
 float32 sensor depth in metres (0 = missing) and returns ``depth`` (N, 1, H, W): completed depth
 in metres (or log depth with ``output="log_depth"``). The valid-pixel mask is derived inside the
 graph as ``depth > 0``. DM-LRN is pure PyTorch (no custom CUDA kernels), so both exporters
-take it as is; the input checks of ``forward`` (which raise on bad shapes or NaN) stay in Python
-and are skipped in the graph, so clean the inputs before feeding a deployed model.
+take the network's own ``forward`` as is; its input checks (which raise on bad shapes or NaN) are
+skipped while tracing or exporting, so clean the inputs before feeding a deployed model.
 """
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ import torch
 from torch import nn
 
 from dmzoo.checkpoint_io import write_atomically
-from dmzoo.models.base import DepthCompletionModel
+from dmzoo.models.base import DepthCompletionNet
+from dmzoo.ops import median_log_shift
 
 __all__ = ["ExportableDepthModel", "export_model", "export_onnx", "export_torchscript", "load_for_export"]
 
@@ -31,60 +32,35 @@ OUTPUT_NAMES = {"depth": "completed_depth", "log_depth": "log_depth"}
 
 
 class ExportableDepthModel(nn.Module):
-    """``(rgb, depth) -> depth`` in metres: a zoo model without Python-side checks, for export.
+    """``(rgb, depth) -> depth`` in metres: a zoo network's ``forward``, plus the median shift, for export.
 
     Args:
-        model: a :class:`~dmzoo.models.base.DepthCompletionModel` (e.g. ``DepthCompletionModule.model``).
+        model: a :class:`~dmzoo.models.base.DepthCompletionNet` (e.g. ``DepthCompletionSystem.model``).
         output: ``"depth"`` (metres, ``exp`` of the network output) or ``"log_depth"``.
         align_median: shift each log prediction so its median over the valid sensor pixels matches
-            the sensor's (as ``DepthCompletionModule(align_median=True)`` does at inference).
+            the sensor's (as ``DepthCompletionSystem(align_median=True)`` does at inference).
     """
 
-    def __init__(self, model: DepthCompletionModel, output: Literal["depth", "log_depth"] = "depth",
+    def __init__(self, model: DepthCompletionNet, output: Literal["depth", "log_depth"] = "depth",
                  align_median: bool = False) -> None:
         super().__init__()
-        if not isinstance(model, DepthCompletionModel):
-            raise ValueError(f"export needs a dmzoo DepthCompletionModel, got {type(model).__name__}; "
-                             "pass DepthCompletionModule.model or dmzoo.create_model(name)")
+        if not isinstance(model, DepthCompletionNet):
+            raise ValueError(f"export needs a dmzoo DepthCompletionNet, got {type(model).__name__}; "
+                             "pass DepthCompletionSystem.model or dmzoo.create_model(name)")
         if output not in ("depth", "log_depth"):
             raise ValueError(f"output must be 'depth' or 'log_depth', got {output!r}")
         self.model, self.output, self.align_median = model, output, bool(align_median)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        mask = (depth > 0).to(depth.dtype)
-        rgb_n, depth_n = self.model.normalize(rgb, depth, mask)
-        log_depth = self.model.forward_normalized(rgb_n, depth_n, mask)
+        log_depth = self.model(rgb, depth)  # the mask is depth > 0; checks are skipped in a graph
         if self.align_median:
-            log_depth = log_depth + median_shift(log_depth, depth)
+            log_depth = log_depth + median_log_shift(log_depth, depth)
         return log_depth.exp() if self.output == "depth" else log_depth
-
-
-def median_shift(log_depth: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-    """Per image ``median(log sensor) - median(log_depth)`` over the valid sensor pixels, (N, 1, 1, 1).
-
-    The same quantity as :func:`dmzoo.losses.align_median_log_depth` (mean of the two middle
-    values for an even count, 0 for an image without sensor pixels), written with an unstable
-    sort and gathers, which ONNX supports (``TopK``); the stable sort there has no ONNX form.
-    """
-    batch = log_depth.shape[0]
-    sensor = depth.reshape(batch, -1)
-    valid = (sensor > 0) & torch.isfinite(sensor)
-    count = valid.sum(dim=1, keepdim=True)
-    last = (count - 1).clamp(min=0)
-    middle = torch.cat([last // 2, torch.minimum(count // 2, last)], dim=1)
-
-    def median(values: torch.Tensor) -> torch.Tensor:
-        ordered = torch.sort(torch.where(valid, values, torch.full_like(values, float("inf"))), dim=1).values
-        return torch.gather(ordered, 1, middle).mean(dim=1)
-
-    log_sensor = torch.log(torch.where(valid, sensor, torch.ones_like(sensor)))
-    shift = median(log_sensor) - median(log_depth.reshape(batch, -1))
-    return torch.where(count[:, 0] > 0, shift, torch.zeros_like(shift)).view(batch, 1, 1, 1)
 
 
 def load_for_export(checkpoint: str | os.PathLike, output: Literal["depth", "log_depth"] = "depth"
                     ) -> ExportableDepthModel:
-    """The model of a ``DepthCompletionModule`` checkpoint, wrapped for export, in eval mode on the CPU."""
+    """The model of a ``DepthCompletionSystem`` checkpoint, wrapped for export, in eval mode on the CPU."""
     from dmzoo.inference import load_module
 
     module = load_module(checkpoint)

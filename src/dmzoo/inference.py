@@ -31,15 +31,16 @@ import torch
 from torch import nn
 
 from dmzoo.checkpoint_io import write_atomically
+from dmzoo.data.base import rgb_to_tensor
 from dmzoo.data.io import PLAUSIBLE_DEPTH_M, UINT16_INVALID, DataError, check_depth_plausible
 from dmzoo.data.layouts import CaptureSource
-from dmzoo.models.base import DepthCompletionModel
-from dmzoo.module import DepthCompletionModule
+from dmzoo.models.base import DepthCompletionNet
+from dmzoo.module import DepthCompletionSystem
 
 __all__ = ["FolderPrediction", "Intrinsics", "complete", "load_module", "predict_capture", "predict_folder",
            "write_depth_png", "write_color_png", "write_ply"]
 
-ModelOrCheckpoint = DepthCompletionModule | DepthCompletionModel | str | os.PathLike
+ModelOrCheckpoint = DepthCompletionSystem | DepthCompletionNet | str | os.PathLike
 #: Maximum depth a 16-bit PNG can hold at scale ``s``: 65535 / s metres.
 UINT16_MAX = 65535
 
@@ -71,24 +72,24 @@ class Intrinsics:
         raise ValueError(f"intrinsics must be (fx, fy, cx, cy) or a 3x3 camera matrix, got shape {array.shape}")
 
 
-def load_module(checkpoint: str | os.PathLike, map_location: str | torch.device = "cpu") -> DepthCompletionModule:
-    """A ``DepthCompletionModule`` from a checkpoint file, in eval mode; raises naming a missing file."""
+def load_module(checkpoint: str | os.PathLike, map_location: str | torch.device = "cpu") -> DepthCompletionSystem:
+    """A ``DepthCompletionSystem`` from a checkpoint file, in eval mode; raises naming a missing file."""
     path = Path(checkpoint)
     if not path.is_file():
         raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist; pass the .ckpt file written by "
                          "`dmzoo fit` (e.g. <default_root_dir>/checkpoints/last.ckpt)")
-    return DepthCompletionModule.load_from_checkpoint(path, map_location=map_location).eval()
+    return DepthCompletionSystem.load_from_checkpoint(path, map_location=map_location).eval()
 
 
 def _as_network(model_or_checkpoint: ModelOrCheckpoint) -> tuple[nn.Module, bool]:
     """The network and whether to median-align its output (from the module's settings)."""
     if isinstance(model_or_checkpoint, (str, os.PathLike)):
         model_or_checkpoint = load_module(model_or_checkpoint)
-    if isinstance(model_or_checkpoint, DepthCompletionModule):
+    if isinstance(model_or_checkpoint, DepthCompletionSystem):
         return model_or_checkpoint.model, bool(model_or_checkpoint.hparams.align_median)
-    if isinstance(model_or_checkpoint, DepthCompletionModel):
+    if isinstance(model_or_checkpoint, DepthCompletionNet):
         return model_or_checkpoint, False
-    raise ValueError(f"model_or_checkpoint must be a DepthCompletionModule, a dmzoo model or a checkpoint "
+    raise ValueError(f"model_or_checkpoint must be a DepthCompletionSystem, a dmzoo model or a checkpoint "
                      f"path, got {type(model_or_checkpoint).__name__}")
 
 
@@ -153,7 +154,7 @@ def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrChe
 
     Args:
         rgb, depth: the frame; depth 0 marks missing readings.
-        model_or_checkpoint: a ``DepthCompletionModule``, a zoo model or a checkpoint path (loaded
+        model_or_checkpoint: a ``DepthCompletionSystem``, a zoo model or a checkpoint path (loaded
             on each call; load once with :func:`load_module` to complete many frames).
         device: where to run (default: the model's device). A model elsewhere is copied there;
             the caller's model is not moved.
@@ -179,7 +180,7 @@ def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrChe
     target = next(network.parameters()).device
     was_training = network.training
     network.eval()
-    rgb_t = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float().div_(255.0)[None].to(target)
+    rgb_t = rgb_to_tensor(rgb)[None].to(target)
     depth_t = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None, None].to(target)
     try:
         result = network.predict(rgb_t, depth_t, align_median=align_median)
@@ -212,11 +213,11 @@ def write_color_png(path: str | os.PathLike, depth: np.ndarray, cmap: str = "tur
     """Write depth colourised with ``cmap`` over its 1st..99th percentile (near = low end of the map)."""
     from PIL import Image
 
-    from dmzoo.callbacks import _colourise
+    from dmzoo.callbacks import colourise  # matplotlib loads only here
 
     valid = np.isfinite(depth) & (depth > 0)
     vmin, vmax = np.percentile(depth[valid], [1, 99]) if valid.any() else (0.0, 1.0)
-    image = Image.fromarray(_colourise(np.where(valid, depth, np.nan), float(vmin), float(vmax), cmap))
+    image = Image.fromarray(colourise(np.where(valid, depth, np.nan), float(vmin), float(vmax), cmap))
     return write_atomically(path, lambda handle: image.save(handle, format="PNG"))
 
 

@@ -1,8 +1,12 @@
-"""``DepthCompletionModule``: the Lightning system that trains and evaluates any zoo model."""
+"""``DepthCompletionSystem``: the Lightning system that trains and evaluates any zoo model.
+
+``DepthCompletionModule`` is its old name: it still imports (with a ``DeprecationWarning``), and
+checkpoints and configs whose ``class_path`` is ``dmzoo.module.DepthCompletionModule`` still load.
+"""
 from __future__ import annotations
 
-from collections.abc import Mapping
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -10,9 +14,10 @@ import lightning as L
 import torch
 
 from dmzoo.checkpoint_io import read_lightning_checkpoint
-from dmzoo.losses import align_median_log_depth, build_loss, list_losses
+from dmzoo.losses import build_loss, list_losses
 from dmzoo.metrics import build_metrics
 from dmzoo.models import create_model, list_models
+from dmzoo.ops import align_median_log_depth
 
 
 class ModelName(str):
@@ -23,8 +28,9 @@ class ModelName(str):
     """
 
 
-class LossSpec(str):
-    """Type of the ``loss`` argument: a loss name or a mapping name -> weight (see ``build_loss``).
+class CheckedLossSpec(str):
+    """Type of the ``loss`` argument: a :data:`~dmzoo.losses.composite.LossSpec` (a loss name or a
+    mapping name -> weight) that the command line checks while it parses a config.
 
     Like :class:`ModelName`, it only exists so that the command line validates losses at parse time.
     """
@@ -52,19 +58,19 @@ def check_loss_spec(value: object) -> str | dict[str, Any]:
 
 
 def _register_cli_types() -> None:
-    """Teach jsonargparse (LightningCLI's parser) to validate :class:`ModelName` and :class:`LossSpec`."""
+    """Teach jsonargparse (LightningCLI's parser) to validate :class:`ModelName` and :class:`CheckedLossSpec`."""
     try:
         from jsonargparse.typing import register_type
     except ImportError:  # jsonargparse is a dependency; without it there is no CLI to serve
         return
     register_type(ModelName, serializer=str, deserializer=check_model_name)
-    register_type(LossSpec, serializer=lambda v: v, deserializer=check_loss_spec)
+    register_type(CheckedLossSpec, serializer=lambda v: v, deserializer=check_loss_spec)
 
 
 _register_cli_types()
 
 
-class DepthCompletionModule(L.LightningModule):
+class DepthCompletionSystem(L.LightningModule):
     """Trains a registered dmzoo model with a named loss and logs the paper's metrics.
 
     Args:
@@ -84,15 +90,15 @@ class DepthCompletionModule(L.LightningModule):
             the global scale that pairwise losses leave free.
         metrics: ``"indoor"`` or ``"kitti"``; ``None`` takes the DataModule's ``metric_kind``
             (``"indoor"`` when it has none).
-        channels_last: keep the model's weights in channels-last memory format, which is about
-            1.5x faster on CPUs and on tensor-core GPUs (DESIGN.md section 7).
+        channels_last: keep the model's weights in channels-last memory format, which is
+            faster on CPUs and on tensor-core GPUs (docs/design.md, "Speed").
         compile_model: opt-in ``torch.compile`` of the network for training and inference: ``False``,
             ``True`` (default options) or a mapping of ``torch.compile`` keyword arguments (e.g.
             ``{"mode": "max-autotune"}``). The compiled wrapper is not a submodule, so
             checkpoints keep the plain parameter names and load with or without compilation.
     """
 
-    def __init__(self, model: ModelName = "dm_lrn_b0", loss: LossSpec = "log_l1",
+    def __init__(self, model: ModelName = "dm_lrn_b0", loss: CheckedLossSpec = "log_l1",
                  lr: float = 1e-4, betas: tuple[float, float] = (0.9, 0.999),
                  weight_decay: float = 0.0, pretrained: bool | str = False,
                  model_kwargs: Mapping[str, Any] | None = None, align_median: bool = False,
@@ -122,7 +128,7 @@ class DepthCompletionModule(L.LightningModule):
         return self.__dict__.get("_compiled_model", self.model)
 
     @classmethod
-    def load_from_checkpoint(cls, checkpoint_path: str | Path, **kwargs: Any) -> DepthCompletionModule:
+    def load_from_checkpoint(cls, checkpoint_path: str | Path, **kwargs: Any) -> DepthCompletionSystem:
         """Rebuild the module from a checkpoint; encoder weights are not fetched again.
 
         The file is always read weights-only (a ``weights_only`` argument is ignored), so a
@@ -143,7 +149,7 @@ class DepthCompletionModule(L.LightningModule):
         if saved is not None and saved != model:
             raise ValueError(f"checkpoint is of model {saved!r} but this module is {model!r}; "
                              f"build the module with model={saved!r} (or load it with "
-                             f"DepthCompletionModule.load_from_checkpoint, which reads the model from "
+                             f"DepthCompletionSystem.load_from_checkpoint, which reads the model from "
                              f"the checkpoint)")
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
@@ -227,3 +233,15 @@ class DepthCompletionModule(L.LightningModule):
             raise ValueError(f"non-finite predicted depth for frame(s) {', '.join(bad)} of batch {batch_idx}; the "
                              "model's weights are probably corrupt: check the checkpoint")
         return {"depth": depth, "name": batch.get("name")}
+
+
+#: Old names, still importable with a DeprecationWarning (old checkpoints and configs name the first).
+_DEPRECATED = {"DepthCompletionModule": "DepthCompletionSystem", "LossSpec": "CheckedLossSpec"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _DEPRECATED:
+        warnings.warn(f"dmzoo.module.{name} is deprecated; use dmzoo.module.{_DEPRECATED[name]}",
+                      DeprecationWarning, stacklevel=2)
+        return globals()[_DEPRECATED[name]]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -40,7 +40,7 @@ import abc
 import logging
 import math
 import os
-from collections.abc import Callable, Hashable, Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
@@ -305,7 +305,7 @@ def collate_batch(items: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Stack items into a batch: tensors along a new axis 0, ``name`` as a list of str.
 
     Equal to ``torch.utils.data.default_collate`` for these items, but stacks in NumPy: with
-    ``num_workers=0`` torch's multi-threaded ``stack`` was 10-30x slower on a busy CPU.
+    ``num_workers=0`` torch's multi-threaded ``stack`` is much slower on a busy CPU.
     """
     batch: dict[str, Any] = {}
     for key in items[0]:
@@ -321,7 +321,8 @@ def rgb_to_tensor(rgb: np.ndarray) -> torch.Tensor:
     """(H, W, 3) uint8 -> (3, H, W) float32 in [0, 1].
 
     Converted in NumPy: in the main process (``num_workers=0``) a torch element-wise op would
-    start its intra-op thread pool for every image, which costs ~10x more on a busy CPU.
+    start its intra-op thread pool for every image. The one RGB converter of dmzoo (datasets and
+    :func:`dmzoo.inference.complete`).
     """
     out = np.empty((3, *rgb.shape[:2]), np.float32)
     np.divide(rgb.transpose(2, 0, 1), np.float32(255.0), out=out)

@@ -12,7 +12,7 @@ from .composite import ScaleInvariantLossWarning, WeightedLoss, build_loss
 from .pairwise import PairwiseLogL1Loss, PairwiseLogL2Loss
 from .pointwise import BerHuLoss, L1Loss, L2Loss, LogL1Loss, LogL2Loss
 from .registry import get_loss, list_losses, register_loss, registered_name
-from .scale import align_median_log_depth
+from dmzoo.ops import align_median_log_depth
 
 __all__ = [
     "BerHuLoss",

@@ -21,6 +21,7 @@ from .registry import get_loss, registered_name
 __all__ = ["WeightedLoss", "build_loss", "ScaleInvariantLossWarning"]
 
 LossSpec = str | Mapping[str, object] | nn.Module
+"""What :func:`build_loss` accepts: a loss name, a mapping name -> weight, or a loss module."""
 
 
 class ScaleInvariantLossWarning(UserWarning):

@@ -17,7 +17,7 @@ paper's loss is ``1/N^2 * sum_{i,j in O} |log(y_i/y_j) - log(y*_i/y*_j)| = 1/N^2
 The images of a batch are handled together: invalid pixels are sorted to the end of their row
 and contribute nothing (their residual is exactly 0), so there is no Python loop over images.
 On CPU the sort uses NumPy's SIMD argsort, several times faster than ``torch.argsort`` there
-(see :mod:`dmzoo.losses.sorting`).
+(see :func:`dmzoo.ops.argsort_rows`).
 
 Scale invariance: adding a constant to ``log_pred`` (multiplying the predicted depth by a
 global factor) leaves both losses unchanged, so alone they do not determine the absolute scale
@@ -32,9 +32,10 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from dmzoo.ops import SortBackend, argsort_rows, check_sort_backend
+
 from .base import DepthLoss, LossInputs
 from .registry import register_loss
-from .sorting import SortBackend, argsort_rows, check_sort_backend
 
 __all__ = ["PairwiseLogL1Loss", "PairwiseLogL2Loss"]
 

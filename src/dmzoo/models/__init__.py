@@ -1,5 +1,8 @@
 """The dmzoo model zoo: DM-LRN, LRN and LRN + mask with EfficientNet-B0..B4 encoders."""
-from dmzoo.models.base import DepthCompletionModel
+import warnings
+from typing import Any
+
+from dmzoo.models.base import DepthCompletionNet
 from dmzoo.models.dm_lrn import BUILDS, DMLRN, VARIANTS, DepthHead  # importing it registers the builders
 from dmzoo.models.encoder import (AUTHORS_TAPS, ENCODER_CHANNELS, ENCODER_STRIDES,
                                   EfficientNetEncoder, InputStem)
@@ -11,6 +14,14 @@ from dmzoo.models.weights import ModelWeights, load_weights, read_model_weights
 
 __all__ = ["AUTHORS_TAPS", "BUILDS", "CRP", "DMLRN", "ENCODER_CHANNELS", "ENCODER_STRIDES", "FUSE",
            "PRETRAINED", "SPADE", "VARIANTS", "InputStem", "ModelWeights", "PretrainedTag",
-           "DecoderModulation", "DepthCompletionModel", "DepthHead", "EfficientNetEncoder",
+           "DecoderModulation", "DepthCompletionNet", "DepthHead", "EfficientNetEncoder",
            "LRNDecoder", "LRNHead", "MaskEncoder", "MaskProjection", "SPADEBlock", "create_model",
            "list_models", "load_weights", "read_model_weights", "register_model"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "DepthCompletionModel":  # old name, for old imports
+        warnings.warn("dmzoo.models.DepthCompletionModel is deprecated; use dmzoo.models.DepthCompletionNet",
+                      DeprecationWarning, stacklevel=2)
+        return DepthCompletionNet
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,24 +1,29 @@
-"""The shared front of every dmzoo model: input checks and input normalisation."""
+"""The shared front of every dmzoo network: input checks (once, here) and input normalisation.
+
+``DepthCompletionModel`` is the old name of :class:`DepthCompletionNet` (importable, with a
+``DeprecationWarning``).
+"""
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import torch
 from torch import nn
 
-from dmzoo.losses import align_median_log_depth
+from dmzoo.ops import align_median_log_depth, in_graph
 
 #: ImageNet statistics for RGB in [0, 1].
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-#: Matterport3D raw-depth statistics in metres, from the authors' code (DESIGN.md section 1).
+#: Matterport3D raw-depth statistics in metres, from the authors' code (docs/design.md, "Paper concepts").
 MATTERPORT_DEPTH_MEAN = 2.1489
 MATTERPORT_DEPTH_STD = 1.4279
 #: Float RGB beyond [1 - this, this] draws a warning: it is probably 0-255 rather than [0, 1].
 RGB_WARN_MAX = 1.5
 
 
-class DepthCompletionModel(nn.Module):
+class DepthCompletionNet(nn.Module):
     """Base class: checks ``(rgb, depth, mask)`` and normalises them the way the paper's code does.
 
     Subclasses implement :meth:`forward_normalized`. ``forward`` takes RGB in [0, 1]
@@ -105,7 +110,7 @@ class DepthCompletionModel(nn.Module):
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor,
                 mask: torch.Tensor | None = None) -> torch.Tensor:
         """Return log depth (N x 1 x H x W) from RGB in [0, 1] and sensor depth in metres."""
-        if not (torch.jit.is_scripting() or torch.jit.is_tracing() or torch.compiler.is_compiling()):
+        if not in_graph():
             self.check_inputs(rgb, depth, mask)
         rgb, depth, mask = self._as_model_dtype(rgb, depth, mask)
         rgb_n, depth_n = self.normalize(rgb, depth, mask)
@@ -128,3 +133,11 @@ class DepthCompletionModel(nn.Module):
         if align_median:
             log_depth = align_median_log_depth(log_depth, depth)
         return log_depth.exp()
+
+
+def __getattr__(name: str) -> Any:
+    if name == "DepthCompletionModel":  # old name, for old imports
+        warnings.warn("dmzoo.models.base.DepthCompletionModel is deprecated; use dmzoo.models.base.DepthCompletionNet",
+                      DeprecationWarning, stacklevel=2)
+        return DepthCompletionNet
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,7 +8,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from dmzoo.models.base import DepthCompletionModel
+from dmzoo.models.base import DepthCompletionNet
 from dmzoo.models.encoder import EfficientNetEncoder
 from dmzoo.models.lrn import LRNDecoder, LRNHead, conv3x3
 from dmzoo.models.modulation import DecoderModulation
@@ -42,7 +42,7 @@ class DepthHead(nn.Module):
         return self.out(self.depthwise(x))
 
 
-class DMLRN(DepthCompletionModel):
+class DMLRN(DepthCompletionNet):
     """EfficientNet encoder + Light-Weight RefineNet decoder, optionally modulated by the mask.
 
     Args:
