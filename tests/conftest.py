@@ -1,9 +1,39 @@
-"""Shared fixtures: the authors' reference data and checkpoints built from it."""
+"""Shared fixtures: tiny RGB-D tensors, the embedded sample at tiny size, the authors' reference
+data and checkpoints built from it; and the ``slow`` marker (``pytest -m "not slow"`` skips them).
+
+Writers of on-disk datasets and captures are in the ``fixtures`` package next to this file.
+"""
 import zlib
 from pathlib import Path
 
 import pytest
 import torch
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: takes more than about 15 s (ONNX export, kill-and-resume, DDP); "
+                                       'deselect with -m "not slow"')
+
+
+@pytest.fixture
+def tiny_rgbd():
+    """``(rgb, depth)``: 2 x 3 x 24 x 32 RGB in [0, 1] and 2 x 1 x 24 x 32 depth, 0.5-4.5 m, 30 % holes."""
+    generator = torch.Generator().manual_seed(0)
+    rgb = torch.rand(2, 3, 24, 32, generator=generator)
+    depth = 0.5 + 4.0 * torch.rand(2, 1, 24, 32, generator=generator)
+    return rgb, depth * (torch.rand(2, 1, 24, 32, generator=generator) > 0.3)
+
+
+@pytest.fixture
+def sample_datamodule():
+    """``fn(**overrides) -> MotorcycleDataModule``, tiny by default: 48 x 64 crops, batch 2, 4 crops
+    per epoch, one evaluation view."""
+    from dmzoo.data.sample import MotorcycleDataModule
+
+    def build(**overrides):
+        settings = {"crop_size": (48, 64), "batch_size": 2, "samples_per_epoch": 4, "eval_views": 1, **overrides}
+        return MotorcycleDataModule(**settings)
+    return build
+
 
 #: Key lists, inputs and outputs of the authors' code for five models (see test_authors.py).
 AUTHORS_REFERENCE = Path(__file__).parent / "data" / "authors_reference"

@@ -6,7 +6,6 @@ import torch
 
 from dmzoo import DepthCompletionSystem
 from dmzoo.callbacks import BatchNormSchedule, batch_norm_layers, depth_panel
-from dmzoo.data.sample import MotorcycleDataModule
 
 
 class Snapshots(L.Callback):
@@ -25,12 +24,11 @@ class Snapshots(L.Callback):
         })
 
 
-def fit(tmp_path, callbacks, epochs=3):
+def fit(tmp_path, sample_datamodule, callbacks, epochs=3):
     L.seed_everything(0)
     module = DepthCompletionSystem(model="lrn_b0", lr=1e-2)
     initial = torch.cat([m.running_mean for m in batch_norm_layers(module) if m.weight is not None]).clone()
-    data = MotorcycleDataModule(crop_size=(48, 64), batch_size=2, samples_per_epoch=4, eval_views=1,
-                                emulator="uniform", emulator_kwargs={"num_points": 300})
+    data = sample_datamodule(emulator="uniform", emulator_kwargs={"num_points": 300})
     snapshots = Snapshots()
     L.Trainer(accelerator="cpu", max_epochs=epochs, logger=False, enable_checkpointing=False,
               enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0,
@@ -38,8 +36,8 @@ def fit(tmp_path, callbacks, epochs=3):
     return initial, snapshots.epochs
 
 
-def test_batch_norm_changes_in_epoch_one_and_stays_fixed_afterwards(tmp_path):
-    initial, epochs = fit(tmp_path, [BatchNormSchedule(finetune_epochs=1)])
+def test_batch_norm_changes_in_epoch_one_and_stays_fixed_afterwards(tmp_path, sample_datamodule):
+    initial, epochs = fit(tmp_path, sample_datamodule, [BatchNormSchedule(finetune_epochs=1)])
     assert not torch.equal(epochs[0]["mean"], initial)  # statistics fine-tuned in epoch 1
     for later in epochs[1:]:
         for key in ("mean", "var", "affine"):
@@ -47,14 +45,14 @@ def test_batch_norm_changes_in_epoch_one_and_stays_fixed_afterwards(tmp_path):
     assert not torch.equal(epochs[2]["conv"], epochs[1]["conv"])  # the rest keeps training
 
 
-def test_without_the_schedule_batch_norm_keeps_changing(tmp_path):
-    _, epochs = fit(tmp_path, [], epochs=2)
+def test_without_the_schedule_batch_norm_keeps_changing(tmp_path, sample_datamodule):
+    _, epochs = fit(tmp_path, sample_datamodule, [], epochs=2)
     for key in ("mean", "var", "affine"):
         assert not torch.equal(epochs[1][key], epochs[0][key]), key
 
 
-def test_freeze_affine_false_freezes_only_the_statistics(tmp_path):
-    _, epochs = fit(tmp_path, [BatchNormSchedule(finetune_epochs=1, freeze_affine=False)], epochs=2)
+def test_freeze_affine_false_freezes_only_the_statistics(tmp_path, sample_datamodule):
+    _, epochs = fit(tmp_path, sample_datamodule, [BatchNormSchedule(finetune_epochs=1, freeze_affine=False)], epochs=2)
     assert torch.equal(epochs[1]["mean"], epochs[0]["mean"])
     assert not torch.equal(epochs[1]["affine"], epochs[0]["affine"])
 

@@ -11,7 +11,7 @@ import pytest
 import torch
 from PIL import Image
 
-import dataset_fixtures as F
+from fixtures import datasets as F
 from dmzoo.data.augment import AugmentationConfig, JointAugmentation, crop_origin
 from dmzoo.data.base import collate_batch, holdout_indices
 from dmzoo.data.folder import RGBDFolderDataModule

@@ -6,6 +6,8 @@ import torch
 from dmzoo import DepthCompletionSystem
 from dmzoo.data.sample import MotorcycleDataModule
 
+pytestmark = pytest.mark.slow  # two processes
+
 
 def run_test(tmp_path, devices):
     torch.manual_seed(0)

@@ -33,6 +33,7 @@ def reference(model, rgb, depth, align):
         return (align_median_log_depth(log_depth, depth) if align else log_depth).exp().numpy()
 
 
+@pytest.mark.slow
 def test_onnx_export_of_dm_lrn_matches_pytorch_in_onnxruntime_at_odd_sizes(tmp_path, dm_lrn):
     path = export_onnx(ExportableDepthModel(dm_lrn, align_median=True), tmp_path / "dm_lrn.onnx",
                        example_size=SIZES[0], optimize=False)

@@ -6,7 +6,7 @@ import io
 import numpy as np
 import pytest
 
-import capture_fixtures as F
+from fixtures import captures as F
 from dmzoo.data.folder import RGBDFolderDataModule
 from dmzoo.data.io import DataError
 from dmzoo.data.layouts import open_capture
@@ -166,9 +166,9 @@ def test_unpaired_and_truncated_files_are_problems_with_their_paths(tmp_path):
 
 
 def test_stride_applies_to_the_folder_layout_too(tmp_path):
-    import dataset_fixtures
+    from fixtures import datasets
 
-    dataset_fixtures.write_rgbd_folder(tmp_path, count=10)
+    datasets.write_rgbd_folder(tmp_path, count=10)
     datamodule = RGBDFolderDataModule(tmp_path, stride=2, val_fraction=0.2)
     names = []
     for split in ("train", "val"):

@@ -13,6 +13,8 @@ import torch.multiprocessing as mp
 
 from dmzoo.metrics import IndoorDepthMetrics, KittiDepthMetrics
 
+pytestmark = pytest.mark.slow  # two processes
+
 # Interleaved like a DistributedSampler, and uneven: the REL "cat" states differ in length.
 SHARDS = {0: [0, 2, 4, 6], 1: [1, 3, 5]}
 BATCH = 2

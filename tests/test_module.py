@@ -4,7 +4,6 @@ import pytest
 import torch
 
 from dmzoo import DepthCompletionSystem
-from dmzoo.data.sample import MotorcycleDataModule
 
 
 def trainer(tmp_path, **kwargs):
@@ -14,10 +13,9 @@ def trainer(tmp_path, **kwargs):
                      num_sanity_val_steps=0, **kwargs)
 
 
-@pytest.fixture(scope="module")
-def datamodule():
-    return MotorcycleDataModule(crop_size=(64, 96), batch_size=4, samples_per_epoch=16,
-                                eval_views=1)
+@pytest.fixture
+def datamodule(sample_datamodule):
+    return sample_datamodule(crop_size=(64, 96), batch_size=4, samples_per_epoch=16)
 
 
 def fixed_batch(dm):

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import torch
 
-import dataset_fixtures as F
+from fixtures import datasets as F
 from dmzoo import DepthCompletionSystem, complete, create_model
 from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint, write_atomically
 from dmzoo.cli import main
@@ -188,6 +188,7 @@ KILLABLE_FIT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_a_fit_killed_during_a_save_resumes_from_the_newest_epoch_without_redoing_it(tmp_path):
     root = tmp_path / "run"
     script = tmp_path / "fit.py"

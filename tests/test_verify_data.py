@@ -6,7 +6,7 @@ import io
 import numpy as np
 from PIL import Image
 
-import dataset_fixtures as F
+from fixtures import datasets as F
 from dmzoo.data.verify import main, parse_option
 
 
