@@ -16,6 +16,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from dmzoo.data import base
 from dmzoo.data.base import FrameSource, Problem, RawSample
 from dmzoo.data.io import DataError, _open_image, check_sizes, require_dir, resize_rgb
 from dmzoo.data.registration import resize_depth_nearest, scale_intrinsics
@@ -171,26 +172,11 @@ def _intrinsics_on(K_rgb: np.ndarray | None, rgb_size: tuple[int, int], K_depth:
         None if K_depth is None else scale_intrinsics(K_depth, depth_size, rgb_size))
 
 
-class SubsetSource(FrameSource):
-    """The frames ``indices`` of a :class:`CaptureSource` (one split of a capture)."""
-
-    has_gt = False
-
-    def __init__(self, source: CaptureSource, indices: list[int]) -> None:
-        self.source = source
-        self.indices = list(indices)
-
-    def __len__(self) -> int:
-        return len(self.indices)
-
-    def name(self, index: int) -> str:
-        return self.source.name(self.indices[index])
+class SubsetSource(base.SubsetSource):
+    """The frames ``indices`` of a :class:`CaptureSource` (one split of a capture), readable natively too."""
 
     def read(self, index: int) -> CaptureFrame:
         return self.source.read(self.indices[index])
-
-    def load(self, index: int) -> RawSample:
-        return self.source.load(self.indices[index])
 
 
 def pinhole(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
