@@ -14,13 +14,19 @@ def pytest_configure(config):
                                        'deselect with -m "not slow"')
 
 
-@pytest.fixture
-def tiny_rgbd():
-    """``(rgb, depth)``: 2 x 3 x 24 x 32 RGB in [0, 1] and 2 x 1 x 24 x 32 depth, 0.5-4.5 m, 30 % holes."""
-    generator = torch.Generator().manual_seed(0)
-    rgb = torch.rand(2, 3, 24, 32, generator=generator)
-    depth = 0.5 + 4.0 * torch.rand(2, 1, 24, 32, generator=generator)
-    return rgb, depth * (torch.rand(2, 1, 24, 32, generator=generator) > 0.3)
+def random_rgbd(n=2, h=64, w=80, seed=0, hole_fraction=0.3):
+    """``(rgb, depth)``: n x 3 x h x w RGB in [0, 1], n x 1 x h x w depth 0.5-4.5 m with holes (0)."""
+    generator = torch.Generator().manual_seed(seed)
+    rgb = torch.rand(n, 3, h, w, generator=generator)
+    depth = 0.5 + 4 * torch.rand(n, 1, h, w, generator=generator)
+    depth[torch.rand(n, 1, h, w, generator=generator) < hole_fraction] = 0
+    return rgb, depth
+
+
+@pytest.fixture(scope="session")
+def rgbd():
+    """``fn(n=2, h=64, w=80, seed=0, hole_fraction=0.3) -> (rgb, depth)``: seeded network inputs."""
+    return random_rgbd
 
 
 @pytest.fixture

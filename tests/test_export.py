@@ -14,13 +14,6 @@ from dmzoo.losses import align_median_log_depth
 SIZES = [(64, 80), (72, 104), (250, 333), (63, 81), (7, 9), (1, 1)]
 
 
-def inputs(height, width, batch=2, seed=1):
-    generator = torch.Generator().manual_seed(seed)
-    rgb = torch.rand(batch, 3, height, width, generator=generator)
-    depth = (0.5 + 4 * torch.rand(batch, 1, height, width, generator=generator))
-    return rgb, depth * (torch.rand(batch, 1, height, width, generator=generator) < 0.5)
-
-
 @pytest.fixture(scope="module")
 def dm_lrn():
     torch.manual_seed(0)
@@ -34,30 +27,30 @@ def reference(model, rgb, depth, align):
 
 
 @pytest.mark.slow
-def test_onnx_export_of_dm_lrn_matches_pytorch_in_onnxruntime_at_odd_sizes(tmp_path, dm_lrn):
+def test_onnx_export_of_dm_lrn_matches_pytorch_in_onnxruntime_at_odd_sizes(tmp_path, dm_lrn, rgbd):
     path = export_onnx(ExportableDepthModel(dm_lrn, align_median=True), tmp_path / "dm_lrn.onnx",
                        example_size=SIZES[0], optimize=False)
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     assert [i.name for i in session.get_inputs()] == ["rgb", "depth"]
     assert session.get_outputs()[0].name == "completed_depth"
     for height, width in SIZES:
-        rgb, depth = inputs(height, width)
+        rgb, depth = rgbd(h=height, w=width, seed=1, hole_fraction=0.5)
         (out,) = session.run(None, {"rgb": rgb.numpy(), "depth": depth.numpy()})
         assert out.shape == (2, 1, height, width)
         np.testing.assert_allclose(out, reference(dm_lrn, rgb, depth, True), rtol=1e-4, atol=1e-5)
 
 
-def test_torchscript_trace_matches_pytorch_at_odd_sizes(tmp_path, dm_lrn):
+def test_torchscript_trace_matches_pytorch_at_odd_sizes(tmp_path, dm_lrn, rgbd):
     path = export_torchscript(ExportableDepthModel(dm_lrn), tmp_path / "dm_lrn.pt", example_size=SIZES[0])
     loaded = torch.jit.load(str(path))
     for height, width in SIZES:
-        rgb, depth = inputs(height, width, seed=height)
+        rgb, depth = rgbd(h=height, w=width, seed=height, hole_fraction=0.5)
         with torch.no_grad():
             out = loaded(rgb, depth).numpy()
         np.testing.assert_allclose(out, reference(dm_lrn, rgb, depth, False), rtol=1e-5, atol=1e-6)
 
 
-def test_export_command_writes_torchscript_of_a_checkpoint(tmp_path, capsys):
+def test_export_command_writes_torchscript_of_a_checkpoint(tmp_path, capsys, rgbd):
     torch.manual_seed(0)
     module = DepthCompletionSystem(model="lrn_b0")
     checkpoint = tmp_path / "run.ckpt"
@@ -66,7 +59,7 @@ def test_export_command_writes_torchscript_of_a_checkpoint(tmp_path, capsys):
     assert main(["export", "--checkpoint", str(checkpoint), "--format", "torchscript",
                  "--output-kind", "log_depth", "--height", "32", "--width", "48"]) == 0
     assert "wrote" in capsys.readouterr().out
-    rgb, depth = inputs(40, 56)
+    rgb, depth = rgbd(h=40, w=56, seed=1, hole_fraction=0.5)
     with torch.no_grad():
         torch.testing.assert_close(torch.jit.load(str(tmp_path / "run.pt"))(rgb, depth),
                                    module.eval()(rgb, depth), rtol=1e-5, atol=1e-6)

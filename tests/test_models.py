@@ -16,14 +16,6 @@ AUTHORS_PARAMS = {"dm_lrn": (9.182, 11.688, 12.799, 15.711, 22.369),
 NAMES = [f"{v}_b{b}" for v in ("lrn", "lrn_mask", "dm_lrn") for b in range(5)]
 
 
-def inputs(n=2, h=64, w=80, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    rgb = torch.rand(n, 3, h, w, generator=g)
-    depth = 0.5 + 4 * torch.rand(n, 1, h, w, generator=g)
-    depth[torch.rand(n, 1, h, w, generator=g) < 0.3] = 0
-    return rgb, depth
-
-
 def test_registry_lists_the_fifteen_names():
     assert dmzoo.list_models() == sorted(NAMES)
     assert dmzoo.list_models("dm_lrn_*") == [f"dm_lrn_b{b}" for b in range(5)]
@@ -35,10 +27,10 @@ def test_unknown_model_lists_choices():
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_every_model_runs_forward_and_backward(name):
+def test_every_model_runs_forward_and_backward(name, rgbd):
     torch.manual_seed(0)
     model = dmzoo.create_model(name)
-    rgb, depth = inputs(h=48, w=64)
+    rgb, depth = rgbd(h=48, w=64)
     out = model(rgb, depth)
     assert out.shape == (2, 1, 48, 64)
     out.mean().backward()
@@ -129,9 +121,9 @@ def test_spade_is_batchnorm_without_affine_then_modulation():
     torch.testing.assert_close(spade(x, m), expected, rtol=1e-5, atol=1e-5)
 
 
-def test_mask_changes_dm_lrn_output_through_the_modulation_branch():
+def test_mask_changes_dm_lrn_output_through_the_modulation_branch(rgbd):
     torch.manual_seed(0)
-    rgb, depth = inputs()
+    rgb, depth = rgbd()
     full = torch.ones_like(depth)
     holes = full.clone()
     holes[..., :32, :] = 0
@@ -162,23 +154,23 @@ def test_depth_normalisation_keeps_zeros_and_standardises_valid_depth():
 
 
 @pytest.mark.parametrize("size", [(228, 304), (256, 1216), (352, 1216), (480, 640)])
-def test_output_has_the_input_size(size):
+def test_output_has_the_input_size(size, rgbd):
     model = dmzoo.create_model("dm_lrn_b0").eval()
-    rgb, depth = inputs(n=1, h=size[0], w=size[1])
+    rgb, depth = rgbd(n=1, h=size[0], w=size[1])
     with torch.no_grad():
         assert model(rgb, depth).shape == (1, 1, *size)
 
 
-def test_lrn_head_handles_odd_sizes():
+def test_lrn_head_handles_odd_sizes(rgbd):
     model = dmzoo.create_model("lrn_b0").eval()
-    rgb, depth = inputs(n=1, h=37, w=51)
+    rgb, depth = rgbd(n=1, h=37, w=51)
     with torch.no_grad():
         assert model(rgb, depth).shape == (1, 1, 37, 51)
 
 
-def test_predict_returns_metres():
+def test_predict_returns_metres(rgbd):
     model = dmzoo.create_model("lrn_b0").eval()
-    rgb, depth = inputs(n=1)
+    rgb, depth = rgbd(n=1)
     torch.testing.assert_close(model.predict(rgb, depth), model(rgb, depth).exp())
     # Median alignment: the prediction's median over valid sensor pixels becomes the sensor's,
     # by one factor on the whole image.
@@ -203,9 +195,9 @@ def test_bad_shapes_raise_clear_errors(rgb_shape, depth_shape, message):
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf")])
-def test_non_finite_depth_is_rejected(bad):
+def test_non_finite_depth_is_rejected(bad, rgbd):
     model = dmzoo.create_model("lrn_b0")
-    rgb, depth = inputs(n=1, h=32, w=32)
+    rgb, depth = rgbd(n=1, h=32, w=32)
     depth[0, 0, 3, 4] = bad
     with pytest.raises(ValueError, match="1 non-finite values.*mark missing readings with 0"):
         model(rgb, depth)

@@ -14,6 +14,7 @@ import lightning as L
 import torch
 
 from dmzoo.checkpoint_io import read_lightning_checkpoint
+from dmzoo.deprecation import renamed
 from dmzoo.losses import build_loss, list_losses
 from dmzoo.metrics import build_metrics
 from dmzoo.models import create_model, list_models
@@ -235,13 +236,6 @@ class DepthCompletionSystem(L.LightningModule):
         return {"depth": depth, "name": batch.get("name")}
 
 
-#: Old names, still importable with a DeprecationWarning (old checkpoints and configs name the first).
-_DEPRECATED = {"DepthCompletionModule": "DepthCompletionSystem", "LossSpec": "CheckedLossSpec"}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _DEPRECATED:
-        warnings.warn(f"dmzoo.module.{name} is deprecated; use dmzoo.module.{_DEPRECATED[name]}",
-                      DeprecationWarning, stacklevel=2)
-        return globals()[_DEPRECATED[name]]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# Old names, still importable with a DeprecationWarning (old checkpoints and configs name the first).
+__getattr__ = renamed(__name__, globals(), {"DepthCompletionModule": "DepthCompletionSystem",
+                                           "LossSpec": "CheckedLossSpec"})

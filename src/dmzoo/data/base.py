@@ -40,8 +40,9 @@ import abc
 import logging
 import math
 import os
-from collections.abc import Hashable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import lightning as L
@@ -51,7 +52,8 @@ from torch.utils.data import DataLoader, Dataset
 
 from dmzoo.data.augment import AugmentationConfig, CropAnchor, JointAugmentation, crop_origin
 from dmzoo.data.emulation import Emulator, build_emulator, seeded_rng
-from dmzoo.data.io import PLAUSIBLE_DEPTH_M, DataError, check_depth_plausible, require_dir
+from dmzoo.data.io import (PLAUSIBLE_DEPTH_M, DataError, check_depth_plausible, check_sizes, read_depth_array,
+                           read_rgb, require_dir, resize_depth, resize_rgb)
 
 InputMode = Literal["sensor", "emulate_from_gt", "emulate_from_sensor"]
 INPUT_MODES: tuple[str, ...] = ("sensor", "emulate_from_gt", "emulate_from_sensor")
@@ -139,6 +141,60 @@ class FrameListSource(FrameSource):
 
     def name(self, index: int) -> str:
         return self.frames[index].name
+
+
+@dataclass(frozen=True)
+class PairedFrame:
+    """The files of one frame: colour, sensor depth and (optionally) ground-truth depth.
+
+    ``exact``: None takes the source's size rules; True or False overrides both for this frame.
+    """
+
+    name: str
+    rgb: Path
+    sensor: Path
+    gt: Path | None = None
+    exact: bool | None = None
+
+
+class PairedFileSource(FrameListSource):
+    """Frames stored as files (:class:`PairedFrame`): the reader every file-based dataset shares.
+
+    Args:
+        frames: the frames of the split.
+        has_gt: whether ground truth is read (frames without a ``gt`` file get None).
+        depth_scale, gt_scale: stored units per metre of the sensor and ground-truth files
+            (None: the reader's default, see :func:`~dmzoo.data.io.read_depth_array`).
+        read_depth: ``(path, scale) -> (H, W) float32 metres``; PNG-only datasets pass
+            :func:`~dmzoo.data.io.read_depth_png`.
+        image_size: (H, W) working size every map is resized to; None: the sensor's grid.
+        exact_rgb: colour must have the sensor's size (else the same aspect ratio suffices).
+        exact_gt: ground truth must have the sensor's size (else the same aspect ratio).
+    """
+
+    def __init__(self, frames: Sequence[PairedFrame], *, has_gt: bool, depth_scale: float | None,
+                 gt_scale: float | None, read_depth: Callable[[Path, float | None], np.ndarray] = read_depth_array,
+                 image_size: tuple[int, int] | None = None, exact_rgb: bool = True, exact_gt: bool = True) -> None:
+        super().__init__(frames)
+        self.has_gt, self.depth_scale, self.gt_scale = has_gt, depth_scale, gt_scale
+        self.read_depth, self.image_size = read_depth, image_size
+        self.exact_rgb, self.exact_gt = exact_rgb, exact_gt
+
+    def load(self, index: int) -> RawSample:
+        frame = self.frames[index]
+        rgb = read_rgb(frame.rgb)
+        sensor = self.read_depth(frame.sensor, self.depth_scale)
+        check_sizes(frame.rgb, rgb.shape, frame.sensor, sensor.shape,
+                    exact=self.exact_rgb if frame.exact is None else frame.exact)
+        grid = self.image_size or sensor.shape
+        gt = None
+        if self.has_gt and frame.gt is not None:
+            gt = self.read_depth(frame.gt, self.gt_scale)
+            check_sizes(frame.sensor, sensor.shape, frame.gt, gt.shape,
+                        exact=self.exact_gt if frame.exact is None else frame.exact)
+            gt = resize_depth(gt, grid)
+        return RawSample(name=frame.name, rgb=resize_rgb(rgb, grid), sensor=resize_depth(sensor, grid), gt=gt,
+                         key=os.fspath(frame.rgb))
 
 
 @dataclass

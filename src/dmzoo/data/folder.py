@@ -18,14 +18,11 @@ from the real depth, target = the real depth. This is the fine-tuning path for c
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dmzoo.data.base import (DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split,
-                             holdout_indices)
-from dmzoo.data.io import (DataError, check_sizes, read_depth_array, read_rgb, require_dir, resize_depth,
-                           resize_rgb)
+from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split, holdout_indices
+from dmzoo.data.io import DataError, require_dir
 from dmzoo.data.layouts import open_capture, split_capture
 from dmzoo.data.layouts.base import Grid
 from dmzoo.data.registry import register_datamodule
@@ -47,41 +44,6 @@ def index_folder(folder: Path, suffixes: tuple[str, ...]) -> tuple[dict[str, Pat
             continue
         files[stem] = path
     return files, problems
-
-
-@dataclass(frozen=True)
-class _FolderFrame:
-    name: str
-    rgb: Path
-    sensor: Path
-    gt: Path | None
-
-
-class FolderSource(FrameListSource):
-    """Reads a frame of an RGB-D folder, aligning colour to depth and resizing on request."""
-
-    def __init__(self, frames: list[_FolderFrame], *, has_gt: bool, depth_scale: float | None, gt_scale: float | None,
-                 image_size: tuple[int, int] | None, resize_rgb_to_depth: bool) -> None:
-        super().__init__(frames)
-        self.has_gt = has_gt
-        self.depth_scale = depth_scale
-        self.gt_scale = gt_scale
-        self.image_size = image_size
-        self.resize_rgb_to_depth = resize_rgb_to_depth
-
-    def load(self, index: int) -> RawSample:
-        frame = self.frames[index]
-        rgb = read_rgb(frame.rgb)
-        sensor = read_depth_array(frame.sensor, self.depth_scale)
-        check_sizes(frame.rgb, rgb.shape, frame.sensor, sensor.shape, exact=not self.resize_rgb_to_depth)
-        grid = self.image_size or sensor.shape
-        gt = None
-        if frame.gt is not None:
-            gt = read_depth_array(frame.gt, self.gt_scale)
-            check_sizes(frame.sensor, sensor.shape, frame.gt, gt.shape, exact=True)
-            gt = resize_depth(gt, grid)
-        return RawSample(name=frame.name, rgb=resize_rgb(rgb, grid), sensor=resize_depth(sensor, grid), gt=gt,
-                         key=os.fspath(frame.rgb))
 
 
 @register_datamodule("folder")
@@ -176,7 +138,7 @@ class RGBDFolderDataModule(DepthDataModule):
         for stem in sorted(set(depth_files) - set(rgb_files)):
             problems.append(Problem(os.fspath(depth_files[stem]), f"depth map has no colour image "
                                     f"{rgb_dir / stem}.(jpg|jpeg|png)"))
-        frames: list[_FolderFrame] = []
+        frames: list[PairedFrame] = []
         for stem in self._split_stems(split, sorted(rgb_files)[::self.stride]):
             rgb = rgb_files.get(stem)
             if rgb is None:
@@ -191,7 +153,7 @@ class RGBDFolderDataModule(DepthDataModule):
             if self.has_gt and gt is None:
                 problems.append(Problem(os.fspath(rgb), f"colour image has no ground truth in {self.root / 'gt'}"))
             if sensor is not None and (gt is not None or not self.has_gt):
-                frames.append(_FolderFrame(stem, rgb, sensor, gt))
-        source = FolderSource(frames, has_gt=self.has_gt, depth_scale=self.depth_scale, gt_scale=self.gt_scale,
-                              image_size=self.image_size, resize_rgb_to_depth=self.resize_rgb_to_depth)
+                frames.append(PairedFrame(stem, rgb, sensor, gt))
+        source = PairedFileSource(frames, has_gt=self.has_gt, depth_scale=self.depth_scale, gt_scale=self.gt_scale,
+                                  image_size=self.image_size, exact_rgb=not self.resize_rgb_to_depth)
         return Discovery(source, problems)

@@ -20,13 +20,12 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 from dmzoo.data.augment import FLIP_ONLY, AugmentationConfig
-from dmzoo.data.base import DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split
-from dmzoo.data.io import check_sizes, read_depth_png, read_rgb, require_dir
+from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split
+from dmzoo.data.io import read_depth_png, require_dir
 from dmzoo.data.registry import register_datamodule
 
 KITTI_DEPTH_SCALE = 256.0
@@ -37,31 +36,10 @@ CAMERAS = ("image_02", "image_03")
 _SELECTION_IMAGE = re.compile(r"^(?P<drive>.+_sync)_image_(?P<frame>\d{10})_(?P<camera>image_0[23])\.png$")
 
 
-@dataclass(frozen=True)
-class _KittiFrame:
-    name: str
-    rgb: Path
-    sensor: Path
-    gt: Path | None
-
-
-class KittiSource(FrameListSource):
-    """Reads KITTI colour and /256 depth PNGs; colour and depth must be the same size."""
-
-    def __init__(self, frames: list[_KittiFrame], *, has_gt: bool) -> None:
-        super().__init__(frames)
-        self.has_gt = has_gt
-
-    def load(self, index: int) -> RawSample:
-        frame = self.frames[index]
-        rgb = read_rgb(frame.rgb)
-        sensor = read_depth_png(frame.sensor, KITTI_DEPTH_SCALE)
-        check_sizes(frame.rgb, rgb.shape, frame.sensor, sensor.shape, exact=True)
-        gt = None
-        if frame.gt is not None:
-            gt = read_depth_png(frame.gt, KITTI_DEPTH_SCALE)
-            check_sizes(frame.rgb, rgb.shape, frame.gt, gt.shape, exact=True)
-        return RawSample(name=frame.name, rgb=rgb, sensor=sensor, gt=gt, key=os.fspath(frame.rgb))
+def kitti_source(frames: list[PairedFrame], *, has_gt: bool) -> PairedFileSource:
+    """KITTI colour and /256 depth PNGs; colour and depth must be the same size."""
+    return PairedFileSource(frames, has_gt=has_gt, depth_scale=KITTI_DEPTH_SCALE, gt_scale=KITTI_DEPTH_SCALE,
+                            read_depth=read_depth_png)
 
 
 @register_datamodule("kitti")
@@ -162,8 +140,8 @@ class KittiDepthCompletionDataModule(DepthDataModule):
                                if not path.is_file()]
                     problems.extend(missing)
                     if not missing:
-                        frames.append(_KittiFrame(f"{folder}/{drive}/{camera}/{sensor.stem}", rgb, sensor, gt))
-        return Discovery(KittiSource(frames, has_gt=True), problems)
+                        frames.append(PairedFrame(f"{folder}/{drive}/{camera}/{sensor.stem}", rgb, sensor, gt))
+        return Discovery(kitti_source(frames, has_gt=True), problems)
 
     def _discover_selection(self) -> Discovery:
         base = require_dir(self._selection_dir("val_selection_cropped"), "KITTI val_selection_cropped folder",
@@ -184,8 +162,8 @@ class KittiDepthCompletionDataModule(DepthDataModule):
                        for path, what in ((sensor, "LiDAR depth"), (gt, "ground truth")) if not path.is_file()]
             problems.extend(missing)
             if not missing:
-                frames.append(_KittiFrame(f"val_selection_cropped/{rgb.stem}", rgb, sensor, gt))
-        return Discovery(KittiSource(frames, has_gt=True), problems)
+                frames.append(PairedFrame(f"val_selection_cropped/{rgb.stem}", rgb, sensor, gt))
+        return Discovery(kitti_source(frames, has_gt=True), problems)
 
     def _discover_anonymous(self) -> Discovery:
         base = require_dir(self._selection_dir("test_depth_completion_anonymous"),
@@ -198,6 +176,6 @@ class KittiDepthCompletionDataModule(DepthDataModule):
             if not sensor.is_file():
                 problems.append(Problem(os.fspath(sensor), f"LiDAR depth is missing for colour image {rgb}"))
                 continue
-            frames.append(_KittiFrame(f"test_depth_completion_anonymous/{rgb.stem}", rgb, sensor, None))
-        return Discovery(KittiSource(frames, has_gt=False), problems)
+            frames.append(PairedFrame(f"test_depth_completion_anonymous/{rgb.stem}", rgb, sensor, None))
+        return Discovery(kitti_source(frames, has_gt=False), problems)
 

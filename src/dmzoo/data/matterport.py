@@ -26,9 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from dmzoo.data.base import DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split
-from dmzoo.data.io import (DataError, check_sizes, read_depth_png, read_rgb, require_file, resize_depth,
-                           resize_rgb)
+from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split
+from dmzoo.data.io import DataError, read_depth_png, require_file
 from dmzoo.data.registry import register_datamodule
 
 MATTERPORT_DEPTH_SCALE = 4000.0
@@ -69,34 +68,6 @@ def parse_split_file(path: str | os.PathLike) -> list[MatterportFrame]:
             raise DataError(f"{path}:{number}: expected a line like '{SPLIT_LINE_FORMAT}', got {line!r}")
         frames.append(MatterportFrame(**match.groupdict()))
     return frames
-
-
-@dataclass(frozen=True)
-class _FramePaths:
-    name: str
-    rgb: Path
-    sensor: Path
-    gt: Path
-    layout: str
-
-
-class MatterportSource(FrameListSource):
-    """Frames of one split; reads /4000 PNGs and resizes to the working size."""
-
-    def __init__(self, frames: list[_FramePaths], image_size: tuple[int, int]) -> None:
-        super().__init__(frames)
-        self.image_size = image_size
-
-    def load(self, index: int) -> RawSample:
-        frame = self.frames[index]
-        rgb = read_rgb(frame.rgb)
-        sensor = read_depth_png(frame.sensor, MATTERPORT_DEPTH_SCALE)
-        gt = read_depth_png(frame.gt, MATTERPORT_DEPTH_SCALE)
-        for path, depth in ((frame.sensor, sensor), (frame.gt, gt)):
-            check_sizes(frame.rgb, rgb.shape, path, depth.shape, exact=frame.layout == "huang")
-        return RawSample(name=frame.name, rgb=resize_rgb(rgb, self.image_size),
-                         sensor=resize_depth(sensor, self.image_size),
-                         gt=resize_depth(gt, self.image_size), key=os.fspath(frame.rgb))
 
 
 @register_datamodule("matterport")
@@ -153,7 +124,7 @@ class MatterportDataModule(DepthDataModule):
     def discover(self, split: Split) -> Discovery:
         frames = parse_split_file(self.split_lists[split])
         layouts: dict[str, str | None] = {}
-        found: list[_FramePaths] = []
+        found: list[PairedFrame] = []
         problems: list[Problem] = []
         for frame in frames:
             house_dir = self.root / frame.house
@@ -172,19 +143,23 @@ class MatterportDataModule(DepthDataModule):
                 continue
             prefix, gt_dir = ("resize_", "render_depth") if layout == "huang" else ("", "mesh_images")
             stem = f"{frame.uuid}_d{frame.camera}_{frame.yaw}"
-            paths = _FramePaths(
+            paths = PairedFrame(
                 name=frame.name,
                 rgb=house_dir / "undistorted_color_images" / f"{prefix}{frame.uuid}_i{frame.camera}_{frame.yaw}.jpg",
                 sensor=house_dir / "undistorted_depth_images" / f"{prefix}{stem}.png",
-                gt=house_dir / gt_dir / f"{prefix}{stem}_mesh_depth.png", layout=layout)
+                gt=house_dir / gt_dir / f"{prefix}{stem}_mesh_depth.png", exact=layout == "huang")
             missing = _missing(paths)
             problems.extend(missing)
             if not missing:
                 found.append(paths)
-        return Discovery(MatterportSource(found, self.image_size), problems)
+        # /4000 PNGs resized to the working size; Huang's layout stores every map at one size.
+        source = PairedFileSource(found, has_gt=True, depth_scale=MATTERPORT_DEPTH_SCALE,
+                                  gt_scale=MATTERPORT_DEPTH_SCALE, read_depth=read_depth_png,
+                                  image_size=self.image_size)
+        return Discovery(source, problems)
 
 
-def _missing(paths: _FramePaths) -> list[Problem]:
+def _missing(paths: PairedFrame) -> list[Problem]:
     problems = []
     if not paths.rgb.is_file():
         problems.append(Problem(os.fspath(paths.rgb), "colour image listed in the split is missing"))

@@ -20,17 +20,15 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
-from dmzoo.data.base import (DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split,
+from dmzoo.data.base import (DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split,
                              holdout_indices)
-from dmzoo.data.io import (DataError, check_sizes, read_depth_png, read_rgb, require_dir, require_file,
-                           resize_depth, resize_rgb)
+from dmzoo.data.io import DataError, read_depth_png, require_dir, require_file
 from dmzoo.data.registry import register_datamodule
 
 SCANNET_DEPTH_SCALE = 1000.0
@@ -130,40 +128,6 @@ def read_test_list(path: str | os.PathLike) -> list[tuple[str, int]]:
     return entries
 
 
-@dataclass(frozen=True)
-class _ScanNetFrame:
-    name: str
-    rgb: Path
-    sensor: Path
-    gt: Path | None
-
-
-class ScanNetSource(FrameListSource):
-    """Reads colour, mm depth and (optionally) /4000 rendered ground truth on the depth grid."""
-
-    def __init__(self, frames: list[_ScanNetFrame], *, has_gt: bool, image_size: tuple[int, int] | None,
-                 depth_scale: float, gt_scale: float) -> None:
-        super().__init__(frames)
-        self.has_gt = has_gt
-        self.image_size = image_size
-        self.depth_scale = depth_scale
-        self.gt_scale = gt_scale
-
-    def load(self, index: int) -> RawSample:
-        frame = self.frames[index]
-        rgb = read_rgb(frame.rgb)
-        sensor = read_depth_png(frame.sensor, self.depth_scale)
-        check_sizes(frame.rgb, rgb.shape, frame.sensor, sensor.shape, exact=False)
-        grid = sensor.shape if self.image_size is None else self.image_size
-        gt = None
-        if self.has_gt and frame.gt is not None:
-            gt = read_depth_png(frame.gt, self.gt_scale)
-            check_sizes(frame.sensor, sensor.shape, frame.gt, gt.shape, exact=False)
-            gt = resize_depth(gt, grid)
-        return RawSample(name=frame.name, rgb=resize_rgb(rgb, grid), sensor=resize_depth(sensor, grid),
-                         gt=gt, key=os.fspath(frame.rgb))
-
-
 @register_datamodule("scannet")
 class ScanNetDataModule(DepthDataModule):
     """ScanNet SensReader exports with Zhang's rendered ground truth.
@@ -256,9 +220,11 @@ class ScanNetDataModule(DepthDataModule):
                                                        f"{rgb} (needed by input mode {self.mode_for(split)!r})"))
                 missing = True
             if not missing:
-                frames.append(_ScanNetFrame(f"{scene}/{number}", rgb, sensor, gt if needs_gt else None))
-        source = ScanNetSource(frames, has_gt=needs_gt, image_size=self.image_size,
-                               depth_scale=self.depth_scale, gt_scale=self.gt_scale)
+                frames.append(PairedFrame(f"{scene}/{number}", rgb, sensor, gt if needs_gt else None))
+        # Colour, mm depth and /4000 rendered ground truth, resized onto the depth grid.
+        source = PairedFileSource(frames, has_gt=needs_gt, depth_scale=self.depth_scale, gt_scale=self.gt_scale,
+                                  read_depth=read_depth_png, image_size=self.image_size, exact_rgb=False,
+                                  exact_gt=False)
         return Discovery(source, problems)
 
     @property

@@ -1,7 +1,5 @@
 """The dmzoo model zoo: DM-LRN, LRN and LRN + mask with EfficientNet-B0..B4 encoders."""
-import warnings
-from typing import Any
-
+from dmzoo.deprecation import renamed
 from dmzoo.models.base import DepthCompletionNet
 from dmzoo.models.dm_lrn import BUILDS, DMLRN, VARIANTS, DepthHead  # importing it registers the builders
 from dmzoo.models.encoder import (AUTHORS_TAPS, ENCODER_CHANNELS, ENCODER_STRIDES,
@@ -19,9 +17,5 @@ __all__ = ["AUTHORS_TAPS", "BUILDS", "CRP", "DMLRN", "ENCODER_CHANNELS", "ENCODE
            "list_models", "load_weights", "read_model_weights", "register_model"]
 
 
-def __getattr__(name: str) -> Any:
-    if name == "DepthCompletionModel":  # old name, for old imports
-        warnings.warn("dmzoo.models.DepthCompletionModel is deprecated; use dmzoo.models.DepthCompletionNet",
-                      DeprecationWarning, stacklevel=2)
-        return DepthCompletionNet
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# The old name, still importable with a DeprecationWarning.
+__getattr__ = renamed(__name__, globals(), {"DepthCompletionModel": "DepthCompletionNet"})

@@ -6,11 +6,11 @@
 from __future__ import annotations
 
 import warnings
-from typing import Any
 
 import torch
 from torch import nn
 
+from dmzoo.deprecation import renamed
 from dmzoo.ops import align_median_log_depth, in_graph
 
 #: ImageNet statistics for RGB in [0, 1].
@@ -135,9 +135,5 @@ class DepthCompletionNet(nn.Module):
         return log_depth.exp()
 
 
-def __getattr__(name: str) -> Any:
-    if name == "DepthCompletionModel":  # old name, for old imports
-        warnings.warn("dmzoo.models.base.DepthCompletionModel is deprecated; use dmzoo.models.base.DepthCompletionNet",
-                      DeprecationWarning, stacklevel=2)
-        return DepthCompletionNet
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# The old name, still importable with a DeprecationWarning.
+__getattr__ = renamed(__name__, globals(), {"DepthCompletionModel": "DepthCompletionNet"})

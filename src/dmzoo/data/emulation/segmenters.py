@@ -21,6 +21,12 @@ class Segmenter(Protocol):
     def __call__(self, rgb: np.ndarray) -> np.ndarray: ...
 
 
+def _require(segmenter: object, field: str, ok: bool, rule: str) -> None:
+    """Raise ``ValueError`` naming ``segmenter``'s ``field`` and the ``rule`` it breaks, unless ``ok``."""
+    if not ok:
+        raise ValueError(f"{type(segmenter).__name__}.{field} must {rule}, got {getattr(segmenter, field)!r}")
+
+
 @dataclass(frozen=True)
 class FelzenszwalbSegmenter:
     """Felzenszwalb-Huttenlocher graph segmentation (``skimage.segmentation.felzenszwalb``).
@@ -41,13 +47,10 @@ class FelzenszwalbSegmenter:
     min_size: int = 20
 
     def __post_init__(self) -> None:
-        if not self.scale > 0:
-            raise ValueError(f"FelzenszwalbSegmenter.scale must be > 0, got {self.scale}")
-        if not self.sigma >= 0:
-            raise ValueError(f"FelzenszwalbSegmenter.sigma must be >= 0 pixels, got {self.sigma}")
-        if not (isinstance(self.min_size, (int, np.integer)) and self.min_size >= 1):
-            raise ValueError(f"FelzenszwalbSegmenter.min_size must be an integer >= 1 pixel, "
-                             f"got {self.min_size!r}")
+        _require(self, "scale", self.scale > 0, "be > 0")
+        _require(self, "sigma", self.sigma >= 0, "be >= 0 pixels")
+        _require(self, "min_size", isinstance(self.min_size, (int, np.integer)) and self.min_size >= 1,
+                 "be an integer >= 1 pixel")
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         return segmentation.felzenszwalb(rgb, scale=self.scale, sigma=self.sigma,
@@ -75,15 +78,10 @@ class QuickshiftSegmenter:
     tie_break_seed: int = 42
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.ratio <= 1.0:
-            raise ValueError(f"QuickshiftSegmenter.ratio must lie in [0, 1], got {self.ratio}")
-        if not self.kernel_size > 0:
-            raise ValueError(f"QuickshiftSegmenter.kernel_size must be > 0 pixels, got "
-                             f"{self.kernel_size}")
-        if not self.max_dist > 0:
-            raise ValueError(f"QuickshiftSegmenter.max_dist must be > 0, got {self.max_dist}")
-        if not self.sigma >= 0:
-            raise ValueError(f"QuickshiftSegmenter.sigma must be >= 0 pixels, got {self.sigma}")
+        _require(self, "ratio", 0.0 <= self.ratio <= 1.0, "lie in [0, 1]")
+        _require(self, "kernel_size", self.kernel_size > 0, "be > 0 pixels")
+        _require(self, "max_dist", self.max_dist > 0, "be > 0")
+        _require(self, "sigma", self.sigma >= 0, "be >= 0 pixels")
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         return segmentation.quickshift(rgb, ratio=self.ratio, kernel_size=self.kernel_size,
@@ -108,13 +106,10 @@ class SlicSegmenter:
     sigma: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.n_segments, (int, np.integer)) and self.n_segments >= 1):
-            raise ValueError(f"SlicSegmenter.n_segments must be an integer >= 1, got "
-                             f"{self.n_segments!r}")
-        if not self.compactness > 0:
-            raise ValueError(f"SlicSegmenter.compactness must be > 0, got {self.compactness}")
-        if not self.sigma >= 0:
-            raise ValueError(f"SlicSegmenter.sigma must be >= 0 pixels, got {self.sigma}")
+        _require(self, "n_segments", isinstance(self.n_segments, (int, np.integer)) and self.n_segments >= 1,
+                 "be an integer >= 1")
+        _require(self, "compactness", self.compactness > 0, "be > 0")
+        _require(self, "sigma", self.sigma >= 0, "be >= 0 pixels")
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         return segmentation.slic(rgb, n_segments=int(self.n_segments),

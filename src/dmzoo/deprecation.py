@@ -1,0 +1,18 @@
+"""Old names that still import: a module's ``__getattr__`` that warns and returns the new object."""
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Mapping
+from typing import Any
+
+
+def renamed(module: str, namespace: Mapping[str, Any], renames: Mapping[str, str]) -> Callable[[str], Any]:
+    """A module ``__getattr__``: ``old`` (a key of ``renames``) gives ``namespace[new]`` with a
+    ``DeprecationWarning``; other unknown names raise ``AttributeError`` as usual."""
+    def __getattr__(name: str) -> Any:
+        if name not in renames:
+            raise AttributeError(f"module {module!r} has no attribute {name!r}")
+        warnings.warn(f"{module}.{name} is deprecated; use {module}.{renames[name]}", DeprecationWarning,
+                      stacklevel=2)
+        return namespace[renames[name]]
+    return __getattr__
