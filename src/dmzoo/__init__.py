@@ -24,7 +24,7 @@ _LAZY = {
 }
 #: Subpackages reachable as attributes (``dmzoo.models``) without an import of their own.
 _SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "export",
-               "inference", "losses", "metrics", "models", "module", "precision", "reproduce")
+               "inference", "losses", "metrics", "models", "module", "ops", "precision", "reproduce")
 __all__ = sorted(set(_LAZY) - {"DepthCompletionModule"})
 
 

@@ -169,16 +169,18 @@ class PairedFileSource(FrameListSource):
             :func:`~dmzoo.data.io.read_depth_png`.
         image_size: (H, W) working size every map is resized to; None: the sensor's grid.
         exact_rgb: colour must have the sensor's size (else the same aspect ratio suffices).
-        exact_gt: ground truth must have the sensor's size (else the same aspect ratio).
+        exact_gt: ground truth must have the size of ``gt_beside`` (else the same aspect ratio).
+        gt_beside: ``"sensor"`` or ``"rgb"``: the map the ground truth is checked against.
     """
 
     def __init__(self, frames: Sequence[PairedFrame], *, has_gt: bool, depth_scale: float | None,
                  gt_scale: float | None, read_depth: Callable[[Path, float | None], np.ndarray] = read_depth_array,
-                 image_size: tuple[int, int] | None = None, exact_rgb: bool = True, exact_gt: bool = True) -> None:
+                 image_size: tuple[int, int] | None = None, exact_rgb: bool = True, exact_gt: bool = True,
+                 gt_beside: Literal["sensor", "rgb"] = "sensor") -> None:
         super().__init__(frames)
         self.has_gt, self.depth_scale, self.gt_scale = has_gt, depth_scale, gt_scale
         self.read_depth, self.image_size = read_depth, image_size
-        self.exact_rgb, self.exact_gt = exact_rgb, exact_gt
+        self.exact_rgb, self.exact_gt, self.gt_beside = exact_rgb, exact_gt, gt_beside
 
     def load(self, index: int) -> RawSample:
         frame = self.frames[index]
@@ -190,8 +192,8 @@ class PairedFileSource(FrameListSource):
         gt = None
         if self.has_gt and frame.gt is not None:
             gt = self.read_depth(frame.gt, self.gt_scale)
-            check_sizes(frame.sensor, sensor.shape, frame.gt, gt.shape,
-                        exact=self.exact_gt if frame.exact is None else frame.exact)
+            beside = (frame.rgb, rgb.shape) if self.gt_beside == "rgb" else (frame.sensor, sensor.shape)
+            check_sizes(*beside, frame.gt, gt.shape, exact=self.exact_gt if frame.exact is None else frame.exact)
             gt = resize_depth(gt, grid)
         return RawSample(name=frame.name, rgb=resize_rgb(rgb, grid), sensor=resize_depth(sensor, grid), gt=gt,
                          key=os.fspath(frame.rgb))

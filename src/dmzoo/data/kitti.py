@@ -39,7 +39,7 @@ _SELECTION_IMAGE = re.compile(r"^(?P<drive>.+_sync)_image_(?P<frame>\d{10})_(?P<
 def kitti_source(frames: list[PairedFrame], *, has_gt: bool) -> PairedFileSource:
     """KITTI colour and /256 depth PNGs; colour and depth must be the same size."""
     return PairedFileSource(frames, has_gt=has_gt, depth_scale=KITTI_DEPTH_SCALE, gt_scale=KITTI_DEPTH_SCALE,
-                            read_depth=read_depth_png)
+                            read_depth=read_depth_png, gt_beside="rgb")
 
 
 @register_datamodule("kitti")
@@ -123,7 +123,7 @@ class KittiDepthCompletionDataModule(DepthDataModule):
     def _discover_drives(self, folder: str) -> Discovery:
         split_dir = require_dir(self.root / folder, f"KITTI {folder} folder",
                                 "extract data_depth_velodyne.zip and data_depth_annotated.zip into the root")
-        frames: list[_KittiFrame] = []
+        frames: list[PairedFrame] = []
         problems: list[Problem] = []
         for drive_dir in sorted(p for p in split_dir.iterdir() if p.is_dir()):
             drive = drive_dir.name
@@ -147,7 +147,7 @@ class KittiDepthCompletionDataModule(DepthDataModule):
         base = require_dir(self._selection_dir("val_selection_cropped"), "KITTI val_selection_cropped folder",
                            "extract data_depth_selection.zip into the root")
         image_dir = require_dir(base / "image", "val_selection_cropped image folder")
-        frames: list[_KittiFrame] = []
+        frames: list[PairedFrame] = []
         problems: list[Problem] = []
         for rgb in sorted(image_dir.glob("*.png")):
             match = _SELECTION_IMAGE.match(rgb.name)

@@ -155,7 +155,7 @@ class MatterportDataModule(DepthDataModule):
         # /4000 PNGs resized to the working size; Huang's layout stores every map at one size.
         source = PairedFileSource(found, has_gt=True, depth_scale=MATTERPORT_DEPTH_SCALE,
                                   gt_scale=MATTERPORT_DEPTH_SCALE, read_depth=read_depth_png,
-                                  image_size=self.image_size)
+                                  image_size=self.image_size, gt_beside="rgb")
         return Discovery(source, problems)
 
 

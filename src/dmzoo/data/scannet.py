@@ -28,7 +28,7 @@ import numpy as np
 
 from dmzoo.data.base import (DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split,
                              holdout_indices)
-from dmzoo.data.io import DataError, read_depth_png, require_dir, require_file
+from dmzoo.data.io import DataError, read_depth_png, read_rgb, require_dir, require_file
 from dmzoo.data.registry import register_datamodule
 
 SCANNET_DEPTH_SCALE = 1000.0
@@ -197,7 +197,7 @@ class ScanNetDataModule(DepthDataModule):
 
     def discover(self, split: Split) -> Discovery:
         needs_gt = self._needs_gt(split)
-        frames: list[_ScanNetFrame] = []
+        frames: list[PairedFrame] = []
         problems: list[Problem] = []
         colour_files: dict[str, dict[int, Path]] = {}
         for scene, number in self._frames_of(split):
