@@ -9,6 +9,7 @@ unless a scale is given.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
@@ -41,19 +42,17 @@ def _fail(path: PathLike, problem: str, fix: str | None = None) -> DataError:
 
 def require_dir(path: PathLike, what: str, fix: str | None = None) -> Path:
     """Return ``path`` as a Path, or raise naming it if it is not an existing directory."""
-    path = Path(path)
-    if not path.is_dir():
-        state = "is not a directory" if path.exists() else "does not exist"
-        raise _fail(path, f"{what} {state}", fix)
-    return path
+    return _require(Path(path), Path.is_dir, "a directory", what, fix)
 
 
 def require_file(path: PathLike, what: str, fix: str | None = None) -> Path:
     """Return ``path`` as a Path, or raise naming it if it is not an existing file."""
-    path = Path(path)
-    if not path.is_file():
-        state = "is not a file" if path.exists() else "does not exist"
-        raise _fail(path, f"{what} {state}", fix)
+    return _require(Path(path), Path.is_file, "a file", what, fix)
+
+
+def _require(path: Path, is_kind: Callable[[Path], bool], kind: str, what: str, fix: str | None) -> Path:
+    if not is_kind(path):
+        raise _fail(path, f"{what} {'is not ' + kind if path.exists() else 'does not exist'}", fix)
     return path
 
 

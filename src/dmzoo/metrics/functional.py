@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from dmzoo.metrics.ssim import ssim_map
+from dmzoo.metrics.ssim import check_map_pair, ssim_map
 
 __all__ = [
     "DELTA_THRESHOLDS",
@@ -59,15 +59,7 @@ def _as_maps(pred: Tensor, gt: Tensor, caller: str) -> tuple[Tensor, Tensor]:
                 f"{caller}: {name} must be a floating-point tensor of depth in metres, got dtype "
                 f"{value.dtype}; convert it, e.g. with .float()"
             )
-    if pred.shape != gt.shape:
-        raise ValueError(
-            f"{caller}: pred and gt must have the same shape, got pred {tuple(pred.shape)} and gt "
-            f"{tuple(gt.shape)}; resize the prediction to the ground truth's size"
-        )
-    if pred.ndim not in (3, 4) or (pred.ndim == 4 and pred.shape[1] != 1):
-        raise ValueError(
-            f"{caller}: expected depth maps of shape (B,1,H,W) or (B,H,W), got {tuple(pred.shape)}"
-        )
+    check_map_pair(pred, gt, caller, "gt")
     if pred.device != gt.device:
         raise ValueError(f"{caller}: pred is on {pred.device} but gt is on {gt.device}; move both to one device")
     pred = pred.reshape(pred.shape[0], *pred.shape[-2:])

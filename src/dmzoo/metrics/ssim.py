@@ -85,6 +85,17 @@ def _ssim_image(x: Tensor, y: Tensor, weights: list[float], c1: float, c2: float
     return numerator / denominator
 
 
+def check_map_pair(pred: Tensor, other: Tensor, caller: str, other_name: str) -> None:
+    """Raise ``ValueError`` unless ``pred`` and ``other`` are single-channel maps of one shape,
+    (B,1,H,W) or (B,H,W)."""
+    if pred.shape != other.shape:
+        raise ValueError(f"{caller}: pred and {other_name} must have the same shape, got pred {tuple(pred.shape)} "
+                         f"and {other_name} {tuple(other.shape)}; resize the prediction to the {other_name}'s size")
+    if pred.ndim not in (3, 4) or (pred.ndim == 4 and pred.shape[1] != 1):
+        raise ValueError(f"{caller}: expected single-channel maps of shape (B,1,H,W) or (B,H,W), got "
+                         f"{tuple(pred.shape)}")
+
+
 def ssim_map(
     pred: Tensor,
     target: Tensor,
@@ -100,15 +111,7 @@ def ssim_map(
     ``window_size // 2`` pixels, so the output has the input's size. Computed in the inputs'
     floating dtype (the metrics pass float64). The index is symmetric in its two arguments.
     """
-    if pred.shape != target.shape:
-        raise ValueError(
-            f"ssim_map needs pred and target of the same shape, got pred {tuple(pred.shape)} "
-            f"and target {tuple(target.shape)}"
-        )
-    if pred.ndim not in (3, 4) or (pred.ndim == 4 and pred.shape[1] != 1):
-        raise ValueError(
-            f"ssim_map expects single-channel maps (B,1,H,W) or (B,H,W), got shape {tuple(pred.shape)}"
-        )
+    check_map_pair(pred, target, "ssim_map", "target")
     if not pred.is_floating_point() or pred.dtype != target.dtype:
         raise ValueError(
             f"ssim_map needs pred and target of one floating dtype, got {pred.dtype} and "
