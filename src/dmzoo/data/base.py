@@ -37,6 +37,7 @@ keyed by the frame's file stays valid) -> optional crop -> training augmentation
 from __future__ import annotations
 
 import abc
+import dataclasses
 import logging
 import math
 import os
@@ -411,7 +412,7 @@ class DepthDataModule(L.LightningDataModule):
         eval_input_mode: mode for val/test/predict; None = same as ``input_mode``.
         emulator: emulator name for ``dmzoo.data.emulation.build_emulator`` or a callable.
         emulator_kwargs: keyword arguments for ``build_emulator``.
-        augment: True = default :class:`AugmentationConfig`, False = off, or a config.
+        augment: True = default :class:`AugmentationConfig`, False = off, a config or a mapping of its fields.
         train_crop: (H, W) crop of training frames, or None.
         eval_crop: (H, W) crop of val/test/predict frames (centred or bottom), or None.
         crop_anchor: ``"bottom"``, ``"center"`` or ``"random"`` (random only when training).
@@ -438,7 +439,7 @@ class DepthDataModule(L.LightningDataModule):
     def __init__(self, root: str | os.PathLike | None, *, input_mode: InputMode = "sensor",
                  eval_input_mode: InputMode | None = None, emulator: str | Emulator = "felzenszwalb",
                  emulator_kwargs: Mapping[str, Any] | None = None,
-                 augment: bool | AugmentationConfig = True, train_crop: Sequence[int] | None = None,
+                 augment: bool | AugmentationConfig | Mapping[str, Any] = True, train_crop: Sequence[int] | None = None,
                  eval_crop: Sequence[int] | None = None, crop_anchor: CropAnchor = "random",
                  batch_size: int = 8, eval_batch_size: int | None = None, num_workers: int = 0,
                  pin_memory: bool = False, persistent_workers: bool = True, seed: int = 0,
@@ -446,8 +447,13 @@ class DepthDataModule(L.LightningDataModule):
                  verify_on_setup: bool = False, skip_bad_frames: bool = False) -> None:
         super().__init__()
         # Records the subclass's constructor arguments too (Lightning walks the __init__ frames),
-        # so checkpoints and CLI configs say which data a model was trained on.
-        self.save_hyperparameters()
+        # so checkpoints and CLI configs say which data a model was trained on; only plain values,
+        # so that checkpoints load weights-only (an augmentation config as a dict, no callable).
+        self.save_hyperparameters(ignore=["emulator"] if callable(emulator) else None)
+        if isinstance(augment, Mapping):
+            augment = AugmentationConfig(**augment)
+        if isinstance(augment, AugmentationConfig):
+            self.hparams["augment"] = dataclasses.asdict(augment)
         self.root = require_dir(root, f"{self.dataset_name} root",
                                 f"pass the folder that holds the {self.dataset_name} data") if self.needs_root else None
         self.input_mode = check_input_mode(input_mode)
@@ -461,7 +467,8 @@ class DepthDataModule(L.LightningDataModule):
         if augment is True:
             augment = AugmentationConfig()
         if augment is not False and not isinstance(augment, AugmentationConfig):
-            raise ValueError(f"augment must be True, False or an AugmentationConfig, got {augment!r}")
+            raise ValueError(f"augment must be True, False, an AugmentationConfig or a mapping of its fields, "
+                             f"got {augment!r}")
         self.augmentation: AugmentationConfig | None = augment or None
         self.train_crop = _check_size(train_crop, "train_crop")
         self.eval_crop = _check_size(eval_crop, "eval_crop")
