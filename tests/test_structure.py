@@ -101,3 +101,11 @@ def test_register_emulator_makes_a_name_for_build_emulator():
 def test_models_import_nothing_from_losses():
     for path in (SRC / "models").glob("*.py"):
         assert "dmzoo.losses" not in path.read_text(), path.name
+
+
+def test_datamodule_hyperparameters_are_plain_values(sample_datamodule):
+    from dmzoo.data.emulation import IdentityEmulator
+
+    hparams = sample_datamodule(emulator=IdentityEmulator()).hparams
+    assert "emulator" not in hparams and hparams["crop_size"] == (48, 64)
+    assert hparams["augment"]["hflip_p"] == 0.5 and hparams["augment"]["color_p"] == 0.0
