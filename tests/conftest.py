@@ -1,9 +1,45 @@
-"""Shared fixtures: the authors' reference data and checkpoints built from it."""
+"""Shared fixtures: tiny RGB-D tensors, the embedded sample at tiny size, the authors' reference
+data and checkpoints built from it; and the ``slow`` marker (``pytest -m "not slow"`` skips them).
+
+Writers of on-disk datasets and captures are in the ``fixtures`` package next to this file.
+"""
 import zlib
 from pathlib import Path
 
 import pytest
 import torch
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: takes more than about 15 s (ONNX export, kill-and-resume, DDP); "
+                                       'deselect with -m "not slow"')
+
+
+def random_rgbd(n=2, h=64, w=80, seed=0, hole_fraction=0.3):
+    """``(rgb, depth)``: n x 3 x h x w RGB in [0, 1], n x 1 x h x w depth 0.5-4.5 m with holes (0)."""
+    generator = torch.Generator().manual_seed(seed)
+    rgb = torch.rand(n, 3, h, w, generator=generator)
+    depth = 0.5 + 4 * torch.rand(n, 1, h, w, generator=generator)
+    depth[torch.rand(n, 1, h, w, generator=generator) < hole_fraction] = 0
+    return rgb, depth
+
+
+@pytest.fixture(scope="session")
+def rgbd():
+    """``fn(n=2, h=64, w=80, seed=0, hole_fraction=0.3) -> (rgb, depth)``: seeded network inputs."""
+    return random_rgbd
+
+
+@pytest.fixture
+def sample_datamodule():
+    """``fn(**overrides) -> MotorcycleDataModule``, tiny by default: 48 x 64 crops, batch 2, 4 crops
+    per epoch, one evaluation view."""
+    from dmzoo.data.sample import MotorcycleDataModule
+
+    def build(**overrides):
+        settings = {"crop_size": (48, 64), "batch_size": 2, "samples_per_epoch": 4, "eval_views": 1, **overrides}
+        return MotorcycleDataModule(**settings)
+    return build
+
 
 #: Key lists, inputs and outputs of the authors' code for five models (see test_authors.py).
 AUTHORS_REFERENCE = Path(__file__).parent / "data" / "authors_reference"

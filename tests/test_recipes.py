@@ -140,7 +140,7 @@ def test_interrupted_run_resumes_from_its_checkpoint(tmp_path, capsys):
 def test_sampling_strategies_figure(tmp_path, capsys, source):
     argv = ["--out", str(tmp_path / "fig"), "--height", "64", "--width", "80"]
     if source == "matterport":
-        from dataset_fixtures import write_matterport
+        from fixtures.datasets import write_matterport
 
         write_matterport(tmp_path / "mp", size=(64, 80))
         argv += ["--dataset", "matterport", "--data-root", str(tmp_path / "mp")]

@@ -19,14 +19,15 @@ _LAZY = {
     "create_model": "dmzoo.models",
     "list_models": "dmzoo.models",
     "register_model": "dmzoo.models",
-    "DepthCompletionModule": "dmzoo.module",
+    "DepthCompletionSystem": "dmzoo.module",
+    "DepthCompletionModule": "dmzoo.module",  # deprecated: DepthCompletionSystem
     "run": "dmzoo.reproduce",
 }
 #: Subpackages reachable as attributes (``dmzoo.models``) without an import of their own.
 _SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "export",
-               "inference", "losses", "metrics", "models", "module", "plugins", "precision",
-               "recipes", "reproduce")
-__all__ = sorted(_LAZY)
+               "inference", "losses", "metrics", "models", "module", "ops", "plugins",
+               "precision", "recipes", "reproduce")
+__all__ = sorted(set(_LAZY) - {"DepthCompletionModule"})
 
 
 def __getattr__(name: str) -> Any:

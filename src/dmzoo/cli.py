@@ -8,7 +8,7 @@ Training and evaluation (LightningCLI; one shipped config per paper setting, ``d
     dmzoo validate|test|predict --config ... --ckpt_path <file.ckpt>
     dmzoo fit      --config ... --print_config          # the resolved config, then exit
 
-The model is ``DepthCompletionModule`` (or a subclass) chosen by ``class_path``; its ``model`` and
+The model is ``DepthCompletionSystem`` (or a subclass) chosen by ``class_path``; its ``model`` and
 ``loss`` arguments are checked against the registries while the config is parsed, and the
 DataModule is any ``LightningDataModule`` by ``class_path`` (the dmzoo ones are listed when a
 name is wrong). The resolved config is written beside the logs (``config.yaml`` in the log
@@ -56,9 +56,10 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint
-from dmzoo.plugins import SafeCheckpointIO
 from dmzoo.data.io import require_dir
-from dmzoo.module import DepthCompletionModule
+from dmzoo.data.registry import datamodule_class_paths
+from dmzoo.module import DepthCompletionSystem
+from dmzoo.plugins import SafeCheckpointIO
 from dmzoo.precision import default_precision
 from dmzoo.recipes import CONFIG_DIR, RECIPES, config_path, list_configs
 
@@ -66,14 +67,7 @@ __all__ = ["DATAMODULES", "DmzooArgumentParser", "DmzooCLI", "configs_main", "ex
            "predict_folder_main", "recipe_main", "resolve_config_names"]
 
 #: The dmzoo DataModules, by the short name ``dmzoo verify-data`` uses.
-DATAMODULES: dict[str, str] = {
-    "sample": "dmzoo.data.sample.MotorcycleDataModule",
-    "matterport": "dmzoo.data.matterport.MatterportDataModule",
-    "scannet": "dmzoo.data.scannet.ScanNetDataModule",
-    "nyuv2": "dmzoo.data.nyuv2.NYUv2DataModule",
-    "kitti": "dmzoo.data.kitti.KittiDepthCompletionDataModule",
-    "folder": "dmzoo.data.folder.RGBDFolderDataModule",
-}
+DATAMODULES: dict[str, str] = datamodule_class_paths()
 EXTRA_SUBCOMMANDS = ("verify-data", "export", "convert", "configs", "recipe")
 #: ``ckpt_path`` values that Lightning resolves itself rather than naming a file.
 SPECIAL_CKPT_PATHS = ("best", "hpc", "registry")
@@ -101,7 +95,7 @@ def _checkpoint_dir(default_root_dir: str | os.PathLike | None) -> str:
 
 
 class DmzooCLI(LightningCLI):
-    """LightningCLI for ``DepthCompletionModule`` with the checkpointing that resuming relies on.
+    """LightningCLI for ``DepthCompletionSystem`` with the checkpointing that resuming relies on.
 
     A ``checkpoint`` group (``ModelCheckpoint`` arguments, ``save_last`` on by default) is always
     present; its ``dirpath`` follows ``trainer.default_root_dir``, so ``--ckpt_path last`` finds the
@@ -115,7 +109,7 @@ class DmzooCLI(LightningCLI):
         kwargs.setdefault("save_config_kwargs", {"overwrite": True})
         kwargs.setdefault("parser_kwargs", {"description": __doc__.split("\n\n")[0] + " Also: dmzoo "
                                             "verify-data | export | convert | configs | recipe | predict --input (see dmzoo.cli)."})
-        super().__init__(DepthCompletionModule, L.LightningDataModule, subclass_mode_model=True,
+        super().__init__(DepthCompletionSystem, L.LightningDataModule, subclass_mode_model=True,
                          subclass_mode_data=True, parser_class=DmzooArgumentParser, args=args,
                          auto_configure_optimizers=False, **kwargs)
 
@@ -254,7 +248,7 @@ def export_main(argv: Sequence[str]) -> int:
     from dmzoo.export import FORMATS, export_model
 
     parser = argparse.ArgumentParser(prog="dmzoo export", description="Export a trained model (dynamic H, W).")
-    parser.add_argument("--checkpoint", required=True, help="the .ckpt file of a DepthCompletionModule")
+    parser.add_argument("--checkpoint", required=True, help="the .ckpt file of a DepthCompletionSystem")
     parser.add_argument("--format", choices=FORMATS, default="onnx")
     parser.add_argument("--output", help="output file (default: the checkpoint with .onnx or .pt)")
     parser.add_argument("--height", type=int, default=256, help="example height the export traces (pixels)")
@@ -285,7 +279,7 @@ def predict_folder_main(argv: Sequence[str]) -> int:
 
     parser = argparse.ArgumentParser(prog="dmzoo predict", description="Complete the depth of a folder "
                                      "with rgb/ and depth/ (see dmzoo.inference for the files written).")
-    parser.add_argument("--checkpoint", required=True, help="the .ckpt file of a DepthCompletionModule")
+    parser.add_argument("--checkpoint", required=True, help="the .ckpt file of a DepthCompletionSystem")
     parser.add_argument("--input", required=True, help="folder holding rgb/ and depth/")
     parser.add_argument("--output", required=True, help="folder for <stem>_depth.png, _color.png, .ply")
     parser.add_argument("--depth-scale", type=float, default=None,

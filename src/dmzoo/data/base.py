@@ -19,7 +19,7 @@ Input modes (``input_mode`` for training, ``eval_input_mode`` for val/test/predi
                            the real sensor depth (the paper's strategy for data without dense
                            ground truth: the network learns to fill the emulated holes).
 
-Emulated holes come from :mod:`dmzoo.data.sampling` (``emulator`` is a name for
+Emulated holes come from :mod:`dmzoo.data.emulation` (``emulator`` is a name for
 ``build_emulator`` plus ``emulator_kwargs``, or any callable with the emulator signature). The
 training split draws a fresh corruption on every visit of a frame; val/test/predict draw
 ``seeded_rng(seed, index)``, so an evaluation sees the same corruption on every run.
@@ -37,11 +37,13 @@ keyed by the frame's file stays valid) -> optional crop -> training augmentation
 from __future__ import annotations
 
 import abc
+import dataclasses
 import logging
 import math
 import os
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import lightning as L
@@ -50,14 +52,14 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from dmzoo.data.augment import AugmentationConfig, CropAnchor, JointAugmentation, crop_origin
-from dmzoo.data.io import PLAUSIBLE_DEPTH_M, DataError, check_depth_plausible, require_dir
+from dmzoo.data.emulation import Emulator, build_emulator, seeded_rng
+from dmzoo.data.io import (PLAUSIBLE_DEPTH_M, DataError, check_depth_plausible, check_sizes, read_depth_array,
+                           read_rgb, require_dir, resize_depth, resize_rgb)
 
 InputMode = Literal["sensor", "emulate_from_gt", "emulate_from_sensor"]
 INPUT_MODES: tuple[str, ...] = ("sensor", "emulate_from_gt", "emulate_from_sensor")
 MetricKind = Literal["indoor", "kitti"]
 Split = Literal["train", "val", "test", "predict"]
-Emulator = Callable[..., np.ndarray]
-"""``emulator(rgb HxWx3 uint8, depth HxW float32 metres, rng, key=None) -> HxW float32``."""
 
 MAX_LISTED_PROBLEMS = 5
 log = logging.getLogger(__name__)
@@ -142,6 +144,62 @@ class FrameListSource(FrameSource):
         return self.frames[index].name
 
 
+@dataclass(frozen=True)
+class PairedFrame:
+    """The files of one frame: colour, sensor depth and (optionally) ground-truth depth.
+
+    ``exact``: None takes the source's size rules; True or False overrides both for this frame.
+    """
+
+    name: str
+    rgb: Path
+    sensor: Path
+    gt: Path | None = None
+    exact: bool | None = None
+
+
+class PairedFileSource(FrameListSource):
+    """Frames stored as files (:class:`PairedFrame`): the reader every file-based dataset shares.
+
+    Args:
+        frames: the frames of the split.
+        has_gt: whether ground truth is read (frames without a ``gt`` file get None).
+        depth_scale, gt_scale: stored units per metre of the sensor and ground-truth files
+            (None: the reader's default, see :func:`~dmzoo.data.io.read_depth_array`).
+        read_depth: ``(path, scale) -> (H, W) float32 metres``; PNG-only datasets pass
+            :func:`~dmzoo.data.io.read_depth_png`.
+        image_size: (H, W) working size every map is resized to; None: the sensor's grid.
+        exact_rgb: colour must have the sensor's size (else the same aspect ratio suffices).
+        exact_gt: ground truth must have the size of ``gt_beside`` (else the same aspect ratio).
+        gt_beside: ``"sensor"`` or ``"rgb"``: the map the ground truth is checked against.
+    """
+
+    def __init__(self, frames: Sequence[PairedFrame], *, has_gt: bool, depth_scale: float | None,
+                 gt_scale: float | None, read_depth: Callable[[Path, float | None], np.ndarray] = read_depth_array,
+                 image_size: tuple[int, int] | None = None, exact_rgb: bool = True, exact_gt: bool = True,
+                 gt_beside: Literal["sensor", "rgb"] = "sensor") -> None:
+        super().__init__(frames)
+        self.has_gt, self.depth_scale, self.gt_scale = has_gt, depth_scale, gt_scale
+        self.read_depth, self.image_size = read_depth, image_size
+        self.exact_rgb, self.exact_gt, self.gt_beside = exact_rgb, exact_gt, gt_beside
+
+    def load(self, index: int) -> RawSample:
+        frame = self.frames[index]
+        rgb = read_rgb(frame.rgb)
+        sensor = self.read_depth(frame.sensor, self.depth_scale)
+        check_sizes(frame.rgb, rgb.shape, frame.sensor, sensor.shape,
+                    exact=self.exact_rgb if frame.exact is None else frame.exact)
+        grid = self.image_size or sensor.shape
+        gt = None
+        if self.has_gt and frame.gt is not None:
+            gt = self.read_depth(frame.gt, self.gt_scale)
+            beside = (frame.rgb, rgb.shape) if self.gt_beside == "rgb" else (frame.sensor, sensor.shape)
+            check_sizes(*beside, frame.gt, gt.shape, exact=self.exact_gt if frame.exact is None else frame.exact)
+            gt = resize_depth(gt, grid)
+        return RawSample(name=frame.name, rgb=resize_rgb(rgb, grid), sensor=resize_depth(sensor, grid), gt=gt,
+                         key=os.fspath(frame.rgb))
+
+
 @dataclass
 class Discovery:
     """The result of indexing one split: the frames found and what was wrong on the way."""
@@ -160,10 +218,8 @@ def resolve_emulator(emulator: str | Emulator, emulator_kwargs: Mapping[str, Any
                              "callable or pass the emulator by name")
         return emulator
     if not isinstance(emulator, str):
-        raise ValueError(f"emulator must be a name for dmzoo.data.sampling.build_emulator or a "
+        raise ValueError(f"emulator must be a name for dmzoo.data.emulation.build_emulator or a "
                          f"callable, got {type(emulator).__name__}")
-    from dmzoo.data.sampling import build_emulator
-
     return build_emulator(emulator, **kwargs)
 
 
@@ -284,7 +340,7 @@ class DepthCompletionDataset(Dataset):
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         index, raw = self._load_or_skip(index)
-        rng = self._training_rng() if self.train else _evaluation_rng(self.seed, index)
+        rng = self._training_rng() if self.train else seeded_rng(self.seed, index)
         depth, target = self._input_and_target(raw, rng)
         rgb = raw.rgb
         if self.crop is not None:
@@ -308,7 +364,7 @@ def collate_batch(items: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Stack items into a batch: tensors along a new axis 0, ``name`` as a list of str.
 
     Equal to ``torch.utils.data.default_collate`` for these items, but stacks in NumPy: with
-    ``num_workers=0`` torch's multi-threaded ``stack`` was 10-30x slower on a busy CPU.
+    ``num_workers=0`` torch's multi-threaded ``stack`` is much slower on a busy CPU.
     """
     batch: dict[str, Any] = {}
     for key in items[0]:
@@ -324,17 +380,12 @@ def rgb_to_tensor(rgb: np.ndarray) -> torch.Tensor:
     """(H, W, 3) uint8 -> (3, H, W) float32 in [0, 1].
 
     Converted in NumPy: in the main process (``num_workers=0``) a torch element-wise op would
-    start its intra-op thread pool for every image, which costs ~10x more on a busy CPU.
+    start its intra-op thread pool for every image. The one RGB converter of dmzoo (datasets and
+    :func:`dmzoo.inference.complete`).
     """
     out = np.empty((3, *rgb.shape[:2]), np.float32)
     np.divide(rgb.transpose(2, 0, 1), np.float32(255.0), out=out)
     return torch.from_numpy(out)
-
-
-def _evaluation_rng(seed: int, index: int) -> np.random.Generator:
-    from dmzoo.data.sampling import seeded_rng
-
-    return seeded_rng(seed, index)
 
 
 def holdout_indices(count: int, fraction: float) -> list[int]:
@@ -359,9 +410,9 @@ class DepthDataModule(L.LightningDataModule):
         root: the dataset folder; it must exist.
         input_mode: input/target mode for training (see the module doc).
         eval_input_mode: mode for val/test/predict; None = same as ``input_mode``.
-        emulator: emulator name for ``dmzoo.data.sampling.build_emulator`` or a callable.
+        emulator: emulator name for ``dmzoo.data.emulation.build_emulator`` or a callable.
         emulator_kwargs: keyword arguments for ``build_emulator``.
-        augment: True = default :class:`AugmentationConfig`, False = off, or a config.
+        augment: True = default :class:`AugmentationConfig`, False = off, a config or a mapping of its fields.
         train_crop: (H, W) crop of training frames, or None.
         eval_crop: (H, W) crop of val/test/predict frames (centred or bottom), or None.
         crop_anchor: ``"bottom"``, ``"center"`` or ``"random"`` (random only when training).
@@ -381,12 +432,14 @@ class DepthDataModule(L.LightningDataModule):
     dataset_name: ClassVar[str] = "dataset"
     metric_kind: ClassVar[MetricKind] = "indoor"
     cli_name: ClassVar[str] = "dataset"
-    """The name ``dmzoo verify-data`` knows this dataset by."""
+    """The name ``dmzoo verify-data`` knows this dataset by (set by ``register_datamodule``)."""
+    needs_root: ClassVar[bool] = True
+    """False for data shipped with a package (the embedded sample): ``root`` is then None."""
 
-    def __init__(self, root: str | os.PathLike, *, input_mode: InputMode = "sensor",
+    def __init__(self, root: str | os.PathLike | None, *, input_mode: InputMode = "sensor",
                  eval_input_mode: InputMode | None = None, emulator: str | Emulator = "felzenszwalb",
                  emulator_kwargs: Mapping[str, Any] | None = None,
-                 augment: bool | AugmentationConfig = True, train_crop: Sequence[int] | None = None,
+                 augment: bool | AugmentationConfig | Mapping[str, Any] = True, train_crop: Sequence[int] | None = None,
                  eval_crop: Sequence[int] | None = None, crop_anchor: CropAnchor = "random",
                  batch_size: int = 8, eval_batch_size: int | None = None, num_workers: int = 0,
                  pin_memory: bool = False, persistent_workers: bool = True, seed: int = 0,
@@ -394,10 +447,15 @@ class DepthDataModule(L.LightningDataModule):
                  verify_on_setup: bool = False, skip_bad_frames: bool = False) -> None:
         super().__init__()
         # Records the subclass's constructor arguments too (Lightning walks the __init__ frames),
-        # so checkpoints and CLI configs say which data a model was trained on.
-        self.save_hyperparameters()
+        # so checkpoints and CLI configs say which data a model was trained on; only plain values,
+        # so that checkpoints load weights-only (an augmentation config as a dict, no callable).
+        self.save_hyperparameters(ignore=["emulator"] if callable(emulator) else None)
+        if isinstance(augment, Mapping):
+            augment = AugmentationConfig(**augment)
+        if isinstance(augment, AugmentationConfig):
+            self.hparams["augment"] = dataclasses.asdict(augment)
         self.root = require_dir(root, f"{self.dataset_name} root",
-                                f"pass the folder that holds the {self.dataset_name} data")
+                                f"pass the folder that holds the {self.dataset_name} data") if self.needs_root else None
         self.input_mode = check_input_mode(input_mode)
         self.eval_input_mode = check_input_mode(eval_input_mode or input_mode, "eval_input_mode")
         if callable(emulator) and emulator_kwargs:
@@ -409,7 +467,8 @@ class DepthDataModule(L.LightningDataModule):
         if augment is True:
             augment = AugmentationConfig()
         if augment is not False and not isinstance(augment, AugmentationConfig):
-            raise ValueError(f"augment must be True, False or an AugmentationConfig, got {augment!r}")
+            raise ValueError(f"augment must be True, False, an AugmentationConfig or a mapping of its fields, "
+                             f"got {augment!r}")
         self.augmentation: AugmentationConfig | None = augment or None
         self.train_crop = _check_size(train_crop, "train_crop")
         self.eval_crop = _check_size(eval_crop, "eval_crop")
@@ -468,6 +527,10 @@ class DepthDataModule(L.LightningDataModule):
                 raise ValueError(f"{self.dataset_name} has no ground truth, so {field_name}={mode!r} is "
                                  "impossible; use 'emulate_from_sensor' (sensor depth as the target)")
 
+    def evaluation_seed(self, split: str) -> int:
+        """The seed of ``split``'s corruptions: ``seeded_rng(seed, index)`` per evaluation frame."""
+        return self.seed
+
     def mode_for(self, split: str) -> str:
         """The input mode used on ``split``."""
         return self.input_mode if split == "train" else self.eval_input_mode
@@ -492,7 +555,7 @@ class DepthDataModule(L.LightningDataModule):
         dataset = DepthCompletionDataset(
             discovery.source, input_mode=mode,
             emulator=self.emulator if mode.startswith("emulate") else None, train=train,
-            seed=self.seed, augmentation=self.augmentation if train else None,
+            seed=self.evaluation_seed(split), augmentation=self.augmentation if train else None,
             crop=self.train_crop if train else self.eval_crop, crop_anchor=self.crop_anchor,
             require_gt=self.requires_gt(split), dataset_name=f"{self.dataset_name} ({split})",
             depth_range=self.depth_range, skip_bad_frames=self.skip_bad_frames)

@@ -1,5 +1,6 @@
 """The dmzoo model zoo: DM-LRN, LRN and LRN + mask with EfficientNet-B0..B4 encoders."""
-from dmzoo.models.base import DepthCompletionModel
+from dmzoo.deprecation import renamed
+from dmzoo.models.base import DepthCompletionNet
 from dmzoo.models.dm_lrn import BUILDS, DMLRN, VARIANTS, DepthHead  # importing it registers the builders
 from dmzoo.models.encoder import (AUTHORS_TAPS, ENCODER_CHANNELS, ENCODER_STRIDES,
                                   EfficientNetEncoder, InputStem)
@@ -11,6 +12,10 @@ from dmzoo.models.weights import ModelWeights, load_weights, read_model_weights
 
 __all__ = ["AUTHORS_TAPS", "BUILDS", "CRP", "DMLRN", "ENCODER_CHANNELS", "ENCODER_STRIDES", "FUSE",
            "PRETRAINED", "SPADE", "VARIANTS", "InputStem", "ModelWeights", "PretrainedTag",
-           "DecoderModulation", "DepthCompletionModel", "DepthHead", "EfficientNetEncoder",
+           "DecoderModulation", "DepthCompletionNet", "DepthHead", "EfficientNetEncoder",
            "LRNDecoder", "LRNHead", "MaskEncoder", "MaskProjection", "SPADEBlock", "create_model",
            "list_models", "load_weights", "read_model_weights", "register_model"]
+
+
+# The old name, still importable with a DeprecationWarning.
+__getattr__ = renamed(__name__, globals(), {"DepthCompletionModel": "DepthCompletionNet"})

@@ -26,11 +26,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
-from dmzoo.data.holes import hole_statistics  # noqa: E402
+from dmzoo.data.emulation.holes import hole_statistics  # noqa: E402
 from dmzoo.data.io import read_depth_array, read_rgb, resize_depth, resize_rgb  # noqa: E402
+from dmzoo.data.registry import get_datamodule, list_datamodules  # noqa: E402
 from dmzoo.data.sample import load_motorcycle  # noqa: E402
-from dmzoo.data.verify import DATAMODULES  # noqa: E402
-from dmzoo.data.sampling import (  # noqa: E402
+from dmzoo.data.emulation import (  # noqa: E402
     FelzenszwalbSegmenter,
     QuickshiftSegmenter,
     SlicSegmenter,
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, required=True, help="folder for the PNG")
     parser.add_argument("--rgb", type=Path, help="your own colour image (default: embedded sample)")
     parser.add_argument("--depth", type=Path, help="its depth (.png, .tif or .npy), with --rgb")
-    parser.add_argument("--dataset", choices=sorted(DATAMODULES),
+    parser.add_argument("--dataset", choices=[n for n in list_datamodules() if n != "sample"],
                         help="take the frame from this dataset's DataModule (with --data-root)")
     parser.add_argument("--data-root", type=Path, help="the dataset root, with --dataset")
     parser.add_argument("--index", type=int, default=0, help="which test frame of --dataset")
@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> None:
     if (args.dataset is None) != (args.data_root is None):
         parser.error("--dataset and --data-root go together")
     if args.dataset is not None:
-        frames = DATAMODULES[args.dataset](args.data_root).discover("test").source
+        frames = get_datamodule(args.dataset)(args.data_root).discover("test").source
         if not 0 <= args.index < len(frames):
             parser.error(f"--index {args.index} is out of range: the {args.dataset} test split has "
                          f"{len(frames)} frames")
