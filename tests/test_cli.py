@@ -45,7 +45,7 @@ def test_every_shipped_config_parses_with_print_config(capsys):
             main(["fit", "--config", str(CONFIGS / name), "--print_config"])
         assert exit_info.value.code in (0, None), name
         printed = capsys.readouterr().out
-        assert "class_path: dmzoo.module.DepthCompletionModule" in printed, name
+        assert "class_path: dmzoo.module.DepthCompletionSystem" in printed, name
         assert "BatchNormSchedule" in printed, name  # the paper's schedule is on in every recipe
     matterport = (CONFIGS / "matterport_dm_lrn_b4.yaml").read_text()
     assert "model: dm_lrn_b4" in matterport and "loss: pairwise_log_l1" in matterport

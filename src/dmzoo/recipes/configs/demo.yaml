@@ -19,7 +19,7 @@ trainer:
 checkpoint:
   save_last: true
 model:
-  class_path: dmzoo.module.DepthCompletionModule
+  class_path: dmzoo.module.DepthCompletionSystem
   init_args:
     model: dm_lrn_b0
     loss: log_l1

@@ -19,7 +19,7 @@ checkpoint:
   monitor: val/rmse
   mode: min
 model:
-  class_path: dmzoo.module.DepthCompletionModule
+  class_path: dmzoo.module.DepthCompletionSystem
   init_args:
     model: dm_lrn_b4.mp3d
     loss: pairwise_log_l1

@@ -19,7 +19,7 @@ checkpoint:
   mode: min
   save_last: true
 model:
-  class_path: dmzoo.module.DepthCompletionModule
+  class_path: dmzoo.module.DepthCompletionSystem
   init_args:
     model: lrn_b4
     loss: pairwise_log_l1

@@ -17,7 +17,7 @@ trainer:
 checkpoint:
   save_last: true
 model:
-  class_path: dmzoo.module.DepthCompletionModule
+  class_path: dmzoo.module.DepthCompletionSystem
   init_args:
     model: lrn_b0
     loss: log_l1
