@@ -27,7 +27,7 @@ import yaml
 from dmzoo.baselines import nearest_fill
 from dmzoo.data.sample import MotorcycleDataModule
 from dmzoo.metrics import build_metrics
-from dmzoo.module import DepthCompletionModule
+from dmzoo.module import DepthCompletionSystem
 
 
 class OneCycleSchedule(L.Callback):
@@ -67,7 +67,7 @@ def format_table(rows: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def evaluate(module: DepthCompletionModule, datamodule: MotorcycleDataModule, label: str
+def evaluate(module: DepthCompletionSystem, datamodule: MotorcycleDataModule, label: str
              ) -> tuple[dict[str, dict[str, float]], dict[str, np.ndarray]]:
     """Score the model and the nearest-fill baseline on the test views; keep view 0 to draw.
 
@@ -121,17 +121,17 @@ def draw(view: dict[str, np.ndarray], path: Path) -> None:
     plt.close(fig)
 
 
-def trained_module(checkpoint: str | None, pretrained_tag: str | None, model: str) -> DepthCompletionModule:
+def trained_module(checkpoint: str | None, pretrained_tag: str | None, model: str) -> DepthCompletionSystem:
     """The module of trained weights: a ``.ckpt``, an authors' release file or a pretrained tag."""
     from dmzoo.models import PRETRAINED
 
     if pretrained_tag is not None:
-        return DepthCompletionModule(model=pretrained_tag, pretrained=True, align_median=False)
+        return DepthCompletionSystem(model=pretrained_tag, pretrained=True, align_median=False)
     path = Path(checkpoint)
     if path.suffix == ".ckpt":
-        return DepthCompletionModule.load_from_checkpoint(path)
+        return DepthCompletionSystem.load_from_checkpoint(path)
     released = next((tag.model for tag in PRETRAINED.values() if tag.file == path.name), model)
-    return DepthCompletionModule(model=released, init_weights=str(path), align_median=False)
+    return DepthCompletionSystem(model=released, init_weights=str(path), align_median=False)
 
 
 def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:

@@ -174,7 +174,7 @@ def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
 
 
 def trained_weights(model: str, checkpoint: str) -> dict[str, Any]:
-    """``DepthCompletionModule`` arguments that start ``model`` from ``checkpoint``'s weights.
+    """``DepthCompletionSystem`` arguments that start ``model`` from ``checkpoint``'s weights.
 
     ``checkpoint`` is a pretrained tag (``mp3d``), a folder with the authors' release files, or
     one checkpoint file. Predictions are not median-aligned: the authors' models were trained
