@@ -7,7 +7,6 @@ hyper-parameters and state dict in Lightning's layout, so ``dmzoo test|predict|e
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -15,8 +14,9 @@ from pathlib import Path
 import lightning
 import torch
 
-from dmzoo.checkpoint_io import CheckpointError
-from dmzoo.models import create_model, read_model_weights
+from dmzoo.checkpoint_io import CheckpointError, write_atomically
+from dmzoo.models import read_model_weights
+from dmzoo.module import DepthCompletionSystem
 
 def convert_checkpoint(source: str | Path, destination: str | Path, model: str | None = None,
                        loss: str = "log_l1") -> Path:
@@ -33,20 +33,15 @@ def convert_checkpoint(source: str | Path, destination: str | Path, model: str |
                               "({'model': state_dict} with model.-prefixed keys); a dmzoo "
                               "checkpoint needs no conversion")
     name = model or weights.model
-    net = create_model(name, checkpoint_path=source)
-    hparams = dict(model=name, loss=loss, lr=1e-4, betas=(0.9, 0.999), weight_decay=0.0,
-                   pretrained=False, model_kwargs=None, align_median=False, metrics=None,
-                   channels_last=False, compile_model=False, init_weights=None)
-    checkpoint = {"state_dict": {f"model.{k}": v for k, v in net.state_dict().items()},
-                  "hyper_parameters": hparams, "epoch": 0, "global_step": 0,
+    system = DepthCompletionSystem(model=name, loss=loss, init_weights=str(source))
+    checkpoint = {"state_dict": system.state_dict(),
+                  "hyper_parameters": dict(system.hparams, init_weights=None),
+                  "epoch": 0, "global_step": 0,
                   "pytorch-lightning_version": lightning.__version__,
                   "dmzoo_converted_from": str(source)}
     destination = Path(destination)
     destination.parent.mkdir(parents=True, exist_ok=True)
-    partial = destination.with_name(destination.name + ".partial")
-    torch.save(checkpoint, partial)
-    os.replace(partial, destination)
-    return destination
+    return write_atomically(destination, lambda handle: torch.save(checkpoint, handle))
 
 
 def main(argv: Sequence[str]) -> int:
