@@ -11,6 +11,11 @@ growth of the process's peak RSS over the model's construction (a coarse upper b
 
     python benchmarks/train_step.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
     python benchmarks/train_step.py --builds authors timm --modes fp32 channels-last+bf16
+    python benchmarks/train_step.py --quick       # under 5 minutes on a 2-core CPU
+
+The last line compares the default training path (channels-last, plus bf16 autocast where
+``dmzoo.precision.default_precision`` finds native bf16) with the same model's fp32 NCHW eager
+step, measured in the same run.
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ import time
 import torch
 
 import dmzoo
+from dmzoo.precision import default_precision
 
 
 def sync(device: torch.device) -> None:
@@ -88,11 +94,16 @@ def bench(name: str, build: str, mode: str, batch: int, size: tuple[int, int], r
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     model.train()
+    start = time.perf_counter()
+    step()  # the first step, which includes torch.compile's compilation when compiled
+    sync(device)
+    first_s = time.perf_counter() - start
     step_s = timed(step, repeats, device)
     memory = peak_mb(device, rss)
     model.eval()
     return {"step_s": step_s, "images_per_s": batch / step_s, "forward_s": timed(forward, repeats, device),
-            "latency_ms": 1000 * timed(latency, repeats, device), "peak_mb": memory}
+            "latency_ms": 1000 * timed(latency, repeats, device), "peak_mb": memory,
+            "compile_s": max(first_s - step_s, 0.0) if "compiled" in mode else 0.0}
 
 
 def main() -> None:
@@ -106,6 +117,8 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+",
                         default=["fp32", "channels-last", "bf16", "channels-last+bf16"])
     parser.add_argument("--compile", action="store_true", help="also time torch.compile(model)")
+    parser.add_argument("--quick", action="store_true",
+                        help="batch 4 at 128x160, the authors' build, fp32 and the default path only")
     parser.add_argument("--worker", help=argparse.SUPPRESS)  # one row, in a fresh process
     args = parser.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -114,13 +127,18 @@ def main() -> None:
         print(json.dumps(bench(name, build, mode, args.batch, tuple(args.size), args.repeats,
                                device)))
         return
+    default_mode = "channels-last+bf16" if default_precision(device.type) == "bf16-mixed" else "channels-last"
+    if args.quick:
+        args.batch, args.size, args.repeats, args.builds = 4, (128, 160), 2, ["authors"]
+        args.modes = ["fp32", default_mode]
     modes = list(args.modes) + (["channels-last+compiled"] if args.compile else [])
     where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
     print(f"device: {where}; batch {args.batch} at {args.size[0]}x{args.size[1]}; median of {args.repeats}")
     header = (f"{'model':<11}{'build':<9}{'mode':<24}{'train step s':>13}{'img/s':>8}"
               f"{'vs fp32':>9}{'vs authors':>11}{'forward s':>11}{'bs1 latency ms':>16}"
-              f"{'peak MB':>9}")
+              f"{'peak MB':>9}{'compile s':>11}")
     print(header)
+    speedups = {}
     for name in args.models:
         fp32, authors = {}, {}
         for mode in modes:
@@ -136,8 +154,13 @@ def main() -> None:
                 authors.setdefault(mode, r["step_s"])
                 print(f"{name:<11}{build:<9}{mode:<24}{r['step_s']:13.3f}{r['images_per_s']:8.2f}"
                       f"{fp32[build] / r['step_s']:8.2f}x{authors[mode] / r['step_s']:10.2f}x"
-                      f"{r['forward_s']:11.3f}{r['latency_ms']:16.1f}{r['peak_mb']:9.0f}",
-                      flush=True)
+                      f"{r['forward_s']:11.3f}{r['latency_ms']:16.1f}{r['peak_mb']:9.0f}"
+                      f"{r['compile_s']:11.1f}", flush=True)
+                if build == args.builds[0] and mode == default_mode and "fp32" in modes:
+                    speedups[name] = fp32[build] / r["step_s"]
+    if speedups:
+        print(f"default training path ({default_mode}) vs fp32 eager: "
+              + ", ".join(f"{name} {ratio:.2f}x" for name, ratio in speedups.items()))
 
 
 if __name__ == "__main__":
