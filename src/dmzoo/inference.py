@@ -288,7 +288,7 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         depth_range: as in :func:`complete`.
     """
     from dmzoo.data.folder import DEPTH_SUFFIXES, RGB_SUFFIXES, index_folder
-    from dmzoo.data.io import DataError, check_sizes, read_depth_array, read_rgb, require_dir, resize_rgb
+    from dmzoo.data.io import check_sizes, read_depth_array, read_rgb, require_dir, resize_rgb
 
     root = require_dir(input_dir, "predict input folder", "pass the folder holding rgb/ and depth/")
     rgb_dir = require_dir(root / "rgb", "colour folder", "put the colour images in <input>/rgb/")
@@ -363,8 +363,6 @@ def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSourc
     An empty capture, a non-finite prediction and a file that cannot be written raise
     ``ValueError`` naming the frame or file.
     """
-    from dmzoo.data.io import DataError
-
     if not png_scale > 0:
         raise ValueError(f"png_scale must be positive (stored units per metre), got {png_scale}")
     if len(source) == 0:

@@ -8,6 +8,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from dmzoo.models.lrn import conv1x1, conv3x3, half_size, resize
+from dmzoo.ops import in_graph
 
 
 def _at_least(value, minimum: int):
@@ -130,8 +131,7 @@ class MaskProjection(nn.Module):
         if self.mode == "size":
             return self.act(self.conv(resize(mask_features, ref.shape[-2:])))
         s, (height, width) = self.stride, mask_features.shape[-2:]
-        traced = torch.jit.is_tracing() or torch.compiler.is_compiling()
-        if not traced and height >= 3 * s and width >= 3 * s:  # the authors' computation
+        if not in_graph() and height >= 3 * s and width >= 3 * s:  # the authors' computation
             m = mask_features
             if s > 1:
                 m = F.interpolate(m, scale_factor=1 / s, mode="bilinear", align_corners=False)
