@@ -13,7 +13,6 @@ import argparse
 import time
 
 import torch
-from torch.utils.flop_counter import FlopCounterMode
 
 import dmzoo
 from dmzoo.precision import default_precision
@@ -42,9 +41,7 @@ def main() -> None:
         for variant in VARIANTS:
             name = f"{variant}_b{backbone}"
             model = dmzoo.create_model(name).to(memory_format=torch.channels_last)
-            with FlopCounterMode(display=False) as counter, torch.no_grad():
-                model.eval()(torch.rand(1, 3, 256, 320), torch.rand(1, 1, 256, 320) * 4)
-            model.train()
+            gflop = model.forward_gflop((256, 320))
             optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
 
             def step(model=model, optimizer=optimizer) -> None:
@@ -58,7 +55,7 @@ def main() -> None:
             step()
             steps[name] = step
             rows[name] = [sum(p.numel() for p in model.parameters()) / 1e6,
-                          counter.get_total_flops() / 1e9, []]
+                          gflop, []]
         for _ in range(args.repeats):  # interleaved: each repeat times every model once
             for name, step in steps.items():
                 start = time.perf_counter()

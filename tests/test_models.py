@@ -254,20 +254,21 @@ def test_model_kwargs_reach_the_model():
 
 
 def test_lite_modulation_is_separable_at_half_resolution_and_cheaper(rgbd):
-    from torch.utils.flop_counter import FlopCounterMode
-
     lite = dmzoo.create_model("dm_lrn_lite_b0")
     assert lite.modulation.mask_encoder.stride == 2
     assert all(b.mask_depthwise.groups == b.mask_depthwise.in_channels for b in lite.modulation.blocks)
     assert all(b.spade1.gamma.kernel_size == (1, 1) for b in lite.modulation.blocks)
-    flops = {}
-    for name in ("dm_lrn_b0", "dm_lrn_lite_b0"):
-        with FlopCounterMode(display=False) as counter, torch.no_grad():
-            dmzoo.create_model(name).eval()(*rgbd(n=1, h=64, w=80))
-        flops[name] = counter.get_total_flops()
+    flops = {name: dmzoo.create_model(name).forward_gflop((64, 80)) for name in ("dm_lrn_b0", "dm_lrn_lite_b0")}
     assert flops["dm_lrn_lite_b0"] < 0.6 * flops["dm_lrn_b0"]
     rgb, depth = rgbd(h=37, w=51)
     out = lite(rgb, depth)
     assert out.shape == (2, 1, 37, 51)
     out.mean().backward()
     assert lite.modulation.blocks[5].mask_depthwise.weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("name,gflop", [("dm_lrn_b0", 13.1), ("lrn_b0", 2.7), ("dm_lrn_b4", 16.7), ("lrn_b4", 6.3)])
+def test_forward_gflop_per_256x320_image_is_the_published_count(name, gflop):
+    model = dmzoo.create_model(name).train()
+    assert model.forward_gflop() == pytest.approx(gflop, abs=0.05)
+    assert model.training  # the count runs in eval mode and restores the mode

@@ -255,3 +255,20 @@ def test_the_wheel_alone_carries_the_recipes_and_configs(tmp_path):
                  "--trainer.default_root_dir", "fit", "--trainer.enable_progress_bar", "false")
     assert fit.returncode == 0, fit.stderr[-2000:]
     assert (work / "fit" / "checkpoints" / "last.ckpt").is_file()
+
+
+@pytest.mark.slow
+def test_modulation_cost_trains_the_three_models_under_one_budget(tmp_path):
+    table = load("modulation_cost").main(["--out", str(tmp_path), "--steps", "2"])
+    with open(tmp_path / "results.csv") as handle:
+        rows = {r["model"]: r for r in csv.DictReader(handle)}
+    assert list(rows) == ["LRN", "DM-LRN", "DM-LRN lite"]
+    # The demo's set-up with the step count replaced: 2 steps each, tested on the held-out region.
+    config = yaml.safe_load((tmp_path / "DM-LRN_lite" / "config.yaml").read_text())
+    assert config["model"]["init_args"]["model"] == "dm_lrn_lite_b0"
+    assert config["data"]["init_args"]["samples_per_epoch"] == 2 * config["data"]["init_args"]["batch_size"]
+    assert [float(rows[m]["gflop"]) for m in rows] == pytest.approx([2.7, 13.1, 7.27], abs=0.05)
+    assert all(float(r["step_s"]) > 0 and math.isfinite(float(r["rmse"])) for r in rows.values())
+    assert "| DM-LRN lite | " in table
+    with pytest.raises(SystemExit):
+        load("modulation_cost").main(["--out", str(tmp_path), "--checkpoint", "mp3d"])

@@ -120,6 +120,20 @@ class DepthCompletionNet(nn.Module):
                            mask: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
+    def forward_gflop(self, size: tuple[int, int] = (256, 320)) -> float:
+        """Forward GFLOP of one image of ``size`` (H, W) in eval mode, by ``torch.utils.flop_counter``."""
+        from torch.utils.flop_counter import FlopCounterMode
+
+        was_training = self.training
+        rgb = torch.rand(1, 3, *size, device=self.rgb_mean.device)
+        depth = torch.rand(1, 1, *size, device=self.rgb_mean.device) * 4
+        try:
+            with FlopCounterMode(display=False) as counter, torch.no_grad():
+                self.eval()(rgb, depth)
+        finally:
+            self.train(was_training)
+        return counter.get_total_flops() / 1e9
+
     @torch.no_grad()
     def predict(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor | None = None,
                 align_median: bool = False) -> torch.Tensor:

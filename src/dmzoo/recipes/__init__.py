@@ -23,6 +23,7 @@ RECIPES = {
     "loss_ablation": "Appendix A: six losses, --dataset matterport or kitti",
     "backbone_ablation": "Appendix B: B0 to B4 with and without modulation, with the plot",
     "sampling_strategies": "the sampling-strategies figure, with hole statistics",
+    "modulation_cost": "beyond the paper: LRN, DM-LRN and DM-LRN lite, cost and accuracy under one budget",
 }
 
 
