@@ -38,9 +38,13 @@ def blocks(model: torch.nn.Module) -> dict[str, torch.nn.Module]:
     return parts
 
 
-def capture(model: torch.nn.Module, rgb: torch.Tensor, depth: torch.Tensor
+def capture(model: torch.nn.Module, rgb: torch.Tensor, depth: torch.Tensor, autocast: torch.autocast
             ) -> list[tuple[str, torch.nn.Module, tuple, dict]]:
-    """Every call of a block's submodule during one forward, with its arguments."""
+    """Every call of a block's submodule during one forward, with its arguments.
+
+    The forward runs under ``autocast``, so each block is timed on the dtype it receives in the
+    model (bf16 activations under bf16 autocast), not on fp32 copies.
+    """
     calls: list[tuple[str, torch.nn.Module, tuple, dict]] = []
     handles = []
     for label, part in blocks(model).items():
@@ -53,7 +57,7 @@ def capture(model: torch.nn.Module, rgb: torch.Tensor, depth: torch.Tensor
                              else a for a in args if not (isinstance(a, list) and callable(a[0])))
                 calls.append((label, module, kept, kwargs))
             handles.append(member.register_forward_pre_hook(hook, with_kwargs=True))
-    with torch.no_grad():
+    with torch.no_grad(), autocast:
         model(rgb, depth)
     for handle in handles:
         handle.remove()
@@ -86,13 +90,12 @@ def main() -> None:
     rgb = torch.rand(args.batch, 3, *args.size).contiguous(memory_format=fmt)
     depth = (torch.rand(args.batch, 1, *args.size) * 4 + 0.5) * (torch.rand(args.batch, 1, *args.size) > 0.3)
     gt = torch.rand(args.batch, 1, *args.size) * 4 + 0.5
-    calls = capture(model, rgb, depth)
     autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.bf16)
+    calls = capture(model, rgb, depth, autocast)
     rows: dict[str, list[float]] = {}
 
     def run(calls_of_label, backward: bool) -> None:
-        for _, module, call_args, kwargs in calls_of_label:
-            inputs = tuple(leaf(a, backward) for a in call_args)
+        for module, inputs, kwargs in calls_of_label:
             with autocast, torch.set_grad_enabled(backward):
                 out = module(*inputs, **kwargs)
             if backward:
@@ -100,9 +103,11 @@ def main() -> None:
                 sum(o.float().mean() for o in outs).backward()
 
     for label in blocks(model):
-        mine = [c for c in calls if c[0] == label]
-        rows[label] = [median_time(lambda: run(mine, False), args.repeats),
-                       median_time(lambda: run(mine, True), args.repeats)]
+        # The leaves are made once, outside the timing: copying a block's inputs is not its cost.
+        mine = {grad: [(module, tuple(leaf(a, grad) for a in call_args), kwargs)
+                       for name, module, call_args, kwargs in calls if name == label] for grad in (False, True)}
+        rows[label] = [median_time(lambda: run(mine[False], False), args.repeats),
+                       median_time(lambda: run(mine[True], True), args.repeats)]
     prediction = torch.randn(args.batch, 1, *args.size, requires_grad=True)
     loss = dmzoo.losses.get_loss("pairwise_log_l1")
 

@@ -2,7 +2,7 @@
 
 For each model and build (``authors``, the default, and ``timm``, see ``docs/models.md``) it
 times, in one run: forward alone and forward + backward + Adam step in fp32 NCHW,
-channels-last, bf16 autocast, both, and (``--compile``) torch.compile. The ``vs authors``
+channels-last, bf16 autocast, both, and (``--compile``) torch.compile of the default path. The ``vs authors``
 column compares each row with the authors' build in the same mode: the cost of TF "same"
 padding, the 7x7 stem and the other choices that the authors' function needs. It runs
 unchanged on a GPU when one is present (times are synchronised). Every row runs in a fresh
@@ -15,7 +15,7 @@ growth of the process's peak RSS over the model's construction (a coarse upper b
 
 The last line compares the default training path (channels-last, plus bf16 autocast where
 ``dmzoo.precision.default_precision`` finds native bf16) with the same model's fp32 NCHW eager
-step, measured in the same run.
+step, measured in the same run; the line before it does the same for the eval forward.
 """
 from __future__ import annotations
 
@@ -131,26 +131,29 @@ def main() -> None:
     if args.quick:
         args.batch, args.size, args.repeats, args.builds = 4, (128, 160), 2, ["authors"]
         args.modes = ["fp32", default_mode]
-    modes = list(args.modes) + (["channels-last+compiled"] if args.compile else [])
+    modes = list(args.modes) + ([default_mode + "+compiled"] if args.compile else [])
     where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
     print(f"device: {where}; batch {args.batch} at {args.size[0]}x{args.size[1]}; median of {args.repeats}")
     header = (f"{'model':<11}{'build':<9}{'mode':<24}{'train step s':>13}{'img/s':>8}"
               f"{'vs fp32':>9}{'vs authors':>11}{'forward s':>11}{'bs1 latency ms':>16}"
               f"{'peak MB':>9}{'compile s':>11}")
     print(header)
-    speedups = {}
+    speedups, eval_speedups = {}, {}
     for name in args.models:
-        fp32, authors = {}, {}
+        fp32, fp32_forward, authors = {}, {}, {}
         for mode in modes:
             for build in args.builds:
                 command = [sys.executable, __file__, "--worker", json.dumps([name, build, mode]),
                            "--batch", str(args.batch), "--size", *map(str, args.size),
                            "--repeats", str(args.repeats)]
                 result = subprocess.run(command, capture_output=True, text=True)
-                if result.returncode:
-                    sys.exit(f"{name} {build} {mode} failed:\n{result.stderr}")
+                if result.returncode:  # say why in one line, and go on with the other rows
+                    reason = (result.stderr.strip().splitlines() or ["no error output"])[-1]
+                    print(f"{name:<11}{build:<9}{mode:<24} failed: {reason[:160]}", flush=True)
+                    continue
                 r = json.loads(result.stdout.strip().splitlines()[-1])
                 fp32.setdefault(build, r["step_s"])
+                fp32_forward.setdefault(build, r["forward_s"])
                 authors.setdefault(mode, r["step_s"])
                 print(f"{name:<11}{build:<9}{mode:<24}{r['step_s']:13.3f}{r['images_per_s']:8.2f}"
                       f"{fp32[build] / r['step_s']:8.2f}x{authors[mode] / r['step_s']:10.2f}x"
@@ -158,7 +161,10 @@ def main() -> None:
                       f"{r['compile_s']:11.1f}", flush=True)
                 if build == args.builds[0] and mode == default_mode and "fp32" in modes:
                     speedups[name] = fp32[build] / r["step_s"]
+                    eval_speedups[name] = fp32_forward[build] / r["forward_s"]
     if speedups:
+        print(f"default eval forward ({default_mode}) vs fp32 eager: "
+              + ", ".join(f"{name} {ratio:.2f}x" for name, ratio in eval_speedups.items()))
         print(f"default training path ({default_mode}) vs fp32 eager: "
               + ", ".join(f"{name} {ratio:.2f}x" for name, ratio in speedups.items()))
 

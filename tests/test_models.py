@@ -272,3 +272,18 @@ def test_forward_gflop_per_256x320_image_is_the_published_count(name, gflop):
     model = dmzoo.create_model(name).train()
     assert model.forward_gflop() == pytest.approx(gflop, abs=0.05)
     assert model.training  # the count runs in eval mode and restores the mode
+
+
+def test_compiled_models_take_the_authors_projection_path_and_exported_graphs_the_padded_one():
+    from dmzoo.ops import in_export, in_graph
+
+    seen = {}
+
+    def probe(x, key):
+        seen[key] = (in_graph(), in_export())
+        return x + 1
+
+    probe(torch.ones(1), "eager")
+    torch.compile(lambda x: probe(x, "compile"), backend="eager")(torch.ones(1))
+    torch.jit.trace(lambda x: probe(x, "trace"), torch.ones(1), check_trace=False)
+    assert seen == {"eager": (False, False), "compile": (True, False), "trace": (True, True)}

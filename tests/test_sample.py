@@ -91,6 +91,21 @@ def test_demo_trains_a_fixed_number_of_steps_then_shows_trained_weights(tmp_path
     assert shown["nearest-fill"] == rows["nearest-fill"]
 
 
+@pytest.mark.slow
+def test_demo_starts_the_encoder_from_local_imagenet_weights(tmp_path, capsys):
+    import timm
+
+    from dmzoo import demo
+
+    torch.manual_seed(3)
+    path = tmp_path / "tf_efficientnet_b0.pth"
+    torch.save(timm.create_model("tf_efficientnet_b0").state_dict(), path)
+    demo.main(["--out", str(tmp_path / "run"), "--steps", "1", "--pretrained", str(path)])
+    assert "trained from ImageNet encoder weights for 1 steps" in capsys.readouterr().out
+    saved = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=False)
+    assert saved["hyper_parameters"]["pretrained"] == str(path)
+
+
 def test_one_cycle_schedule_spans_the_fit():
     import lightning as L
 

@@ -37,7 +37,7 @@ class OneCycleSchedule(L.Callback):
     ``pct_start`` of the steps, then cosine annealing to ``max_lr / final_div_factor / 25``.
     """
 
-    def __init__(self, max_lr: float = 3e-3, pct_start: float = 0.3, final_div_factor: float = 1e3) -> None:
+    def __init__(self, max_lr: float = 1e-3, pct_start: float = 0.3, final_div_factor: float = 1e3) -> None:
         super().__init__()
         self.max_lr, self.pct_start, self.final_div_factor = max_lr, pct_start, final_div_factor
         self.schedule: torch.optim.lr_scheduler.OneCycleLR | None = None
@@ -146,6 +146,9 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
                         help="a loss name or a YAML mapping, e.g. '{pairwise_log_l1: 1.0, log_l1: 0.1}'")
     parser.add_argument("--precision", default=None,
                         help="Lightning precision (default: dmzoo.precision.default_precision())")
+    parser.add_argument("--pretrained", default=None,
+                        help="start the encoder from ImageNet weights, as the paper does: 'true' (timm's, "
+                             "downloaded) or a local timm state dict (default: random weights)")
     parser.add_argument("--checkpoint", default=None,
                         help="evaluate these trained weights instead of training: an authors' release file "
                              "(e.g. dm-lrn_b4.pth) or a .ckpt of dmzoo fit")
@@ -165,8 +168,10 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         trained = f"trained weights {source}, no training"
     else:
         overrides = {"trainer.default_root_dir": str(args.out)}
+        pretrained = None if args.pretrained is None else {"true": True, "false": False}.get(
+            args.pretrained.lower(), args.pretrained)
         for key, value in (("model.init_args.model", args.model), ("model.init_args.loss", args.loss),
-                           ("trainer.precision", args.precision)):
+                           ("trainer.precision", args.precision), ("model.init_args.pretrained", pretrained)):
             if value is not None:
                 overrides[key] = value
         if args.steps is not None:  # one epoch of --steps batches
@@ -175,7 +180,8 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         cli = run("demo", overrides)
         module, datamodule = cli.model, cli.datamodule
         label = module.hparams.model.upper().replace("_", "-")
-        trained = (f"trained from scratch for {cli.trainer.global_step} steps at {cli.trainer.precision}, "
+        start = "from ImageNet encoder weights" if module.hparams.pretrained else "from scratch"
+        trained = (f"trained {start} for {cli.trainer.global_step} steps at {cli.trainer.precision}, "
                    f"checkpoint {args.out / 'checkpoints' / 'last.ckpt'}")
     rows, view = evaluate(module, datamodule, label)
     print(f"\nHeld-out region of Middlebury 2014 Motorcycle ({datamodule.hparams.eval_views} fixed "

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["SortBackend", "align_median_log_depth", "argsort_rows", "check_sort_backend", "in_graph",
+__all__ = ["SortBackend", "align_median_log_depth", "argsort_rows", "check_sort_backend", "in_export", "in_graph",
            "median_log_shift"]
 
 SortBackend = Literal["auto", "torch", "numpy"]
@@ -28,6 +28,14 @@ def check_sort_backend(backend: str, owner: str) -> SortBackend:
 def in_graph() -> bool:
     """True while tracing, scripting, compiling or exporting: NumPy cannot be recorded there."""
     return torch.jit.is_scripting() or torch.jit.is_tracing() or torch.compiler.is_compiling()
+
+
+def in_export() -> bool:
+    """True while recording a graph that must serve every input size (TorchScript, ONNX, ``torch.export``).
+
+    ``torch.compile`` is not included: it specialises on sizes and guards a Python branch on them.
+    """
+    return torch.jit.is_scripting() or torch.jit.is_tracing() or torch.compiler.is_exporting()
 
 
 def argsort_rows(keys: Tensor, backend: SortBackend = "auto") -> Tensor:

@@ -8,7 +8,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from dmzoo.models.lrn import conv1x1, conv3x3, half_size, resize
-from dmzoo.ops import in_graph
+from dmzoo.ops import in_export
 
 
 def _at_least(value, minimum: int):
@@ -131,7 +131,7 @@ class MaskProjection(nn.Module):
         if self.mode == "size":
             return self.act(self.conv(resize(mask_features, ref.shape[-2:])))
         s, (height, width) = self.stride, mask_features.shape[-2:]
-        if not in_graph() and height >= 3 * s and width >= 3 * s:  # the authors' computation
+        if not in_export() and height >= 3 * s and width >= 3 * s:  # the authors' computation
             m = mask_features
             if s > 1:
                 m = F.interpolate(m, scale_factor=1 / s, mode="bilinear", align_corners=False)
@@ -139,7 +139,7 @@ class MaskProjection(nn.Module):
         # Under 3 * stride pixels the unpadded convolution would see fewer than 3 pixels, and
         # the authors' model fails. Replicate-padding by 3 * stride, then keeping the first
         # max(n // stride - 2, 1) outputs, gives the authors' values wherever they exist (the
-        # padding only reaches outputs past those) and one output below. Traced graphs always
+        # padding only reaches outputs past those) and one output below. Exported graphs always
         # take this path, so that one graph serves every size.
         m = F.pad(mask_features, (0, 3 * s, 0, 3 * s), mode="replicate")
         if s > 1:
