@@ -14,8 +14,9 @@ $(STAMP): pyproject.toml constraints.txt
 
 install: $(STAMP)
 
+# One pytest worker per core (pytest-xdist), each with one torch thread (tests/conftest.py).
 test: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider tests
+	$(PY) -m pytest -q -p no:cacheprovider -n auto tests
 
 # make demo DEMO_ARGS="--checkpoint dm-lrn_b4.pth" shows the authors' trained weights instead of training.
 DEMO_ARGS ?=

@@ -3,11 +3,16 @@ data and checkpoints built from it; and the ``slow`` marker (``pytest -m "not sl
 
 Writers of on-disk datasets and captures are in the ``fixtures`` package next to this file.
 """
+import os
 import zlib
 from pathlib import Path
 
 import pytest
 import torch
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # `make test` runs one worker per core: one thread each
+    torch.set_num_threads(1)
+
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: takes more than about 15 s (ONNX export, kill-and-resume, DDP); "
