@@ -1,7 +1,7 @@
 # The demo (python -m dmzoo.demo, make demo): DM-LRN-B0 from scratch on the embedded Middlebury
 # "Motorcycle" sample, a fixed number of steps (one epoch of samples_per_epoch / batch_size steps,
 # validated at its end) with a one-cycle learning rate peaking at 1e-3 and gradients clipped to
-# norm 1 (a 3e-3 peak diverged for ~100 steps and ended 3.6x worse in the holes); predictions are
+# norm 1 (a 3e-3 peak diverged for ~100 steps and ended ~3x worse in the holes); predictions are
 # median-aligned to the sensor, which uses no ground truth. About 5 minutes on an idle 2-core CPU.
 #   dmzoo fit --config demo
 seed_everything: 0
