@@ -16,7 +16,7 @@ import time
 
 import lightning as L
 
-from dmzoo.reproduce import resolve_config, run
+from dmzoo.reproduce import demo_steps, resolve_config, run
 
 
 class LossRecorder(L.Callback):
@@ -50,8 +50,7 @@ def main() -> None:
             cli = run("demo", {"seed_everything": seed, "trainer.precision": precision,
                                "trainer.default_root_dir": f"{args.out}/{precision}_{seed}",
                                "trainer.enable_progress_bar": False, "trainer.logger": False,
-                               "checkpoint.save_last": False,
-                               "data.init_args.samples_per_epoch": args.steps * batch_size},
+                               "checkpoint.save_last": False, **demo_steps(args.steps)},
                       callbacks=[recorder])
             seconds[name] = time.perf_counter() - start
             rmse[name] = cli.trainer.test(cli.model, cli.datamodule, verbose=False)[0]["test/rmse"]

@@ -135,7 +135,7 @@ def trained_module(checkpoint: str | None, pretrained_tag: str | None, model: st
 
 
 def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
-    from dmzoo.reproduce import resolve_config, run
+    from dmzoo.reproduce import demo_steps, pretrained_argument, run
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("demo_out"))
@@ -168,15 +168,13 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         trained = f"trained weights {source}, no training"
     else:
         overrides = {"trainer.default_root_dir": str(args.out)}
-        pretrained = None if args.pretrained is None else {"true": True, "false": False}.get(
-            args.pretrained.lower(), args.pretrained)
+        pretrained = None if args.pretrained is None else pretrained_argument(args.pretrained)
         for key, value in (("model.init_args.model", args.model), ("model.init_args.loss", args.loss),
                            ("trainer.precision", args.precision), ("model.init_args.pretrained", pretrained)):
             if value is not None:
                 overrides[key] = value
-        if args.steps is not None:  # one epoch of --steps batches
-            batch_size = resolve_config("demo")["data"]["init_args"]["batch_size"]
-            overrides["data.init_args.samples_per_epoch"] = args.steps * batch_size
+        if args.steps is not None:
+            overrides.update(demo_steps(args.steps))
         cli = run("demo", overrides)
         module, datamodule = cli.model, cli.datamodule
         label = module.hparams.model.upper().replace("_", "-")

@@ -145,6 +145,20 @@ def recipe_parser(description: str) -> argparse.ArgumentParser:
     return parser
 
 
+def pretrained_argument(value: str) -> bool | str:
+    """A ``--pretrained`` value: ``true`` / ``false`` (any case) as booleans, anything else a file."""
+    return {"true": True, "false": False}.get(str(value).lower(), str(value))
+
+
+def demo_steps(steps: int, batch_size: int | None = None) -> dict[str, int]:
+    """The override that makes the shipped ``demo`` config train ``steps`` steps (its one epoch).
+
+    ``batch_size`` defaults to the config's.
+    """
+    batch_size = batch_size or resolve_config("demo")["data"]["init_args"]["batch_size"]
+    return {"data.init_args.samples_per_epoch": steps * batch_size}
+
+
 def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
     """Fill in the run settings from the command line: the config's on real data, a tiny budget on the sample.
 
@@ -161,8 +175,7 @@ def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
                           "trainer.limit_val_batches": 0, "trainer.log_every_n_steps": 1,
                           "checkpoint.monitor": None, "model.init_args.pretrained": False})
     elif args.pretrained is not None:
-        overrides["model.init_args.pretrained"] = {"true": True, "false": False}.get(
-            str(args.pretrained).lower(), str(args.pretrained))
+        overrides["model.init_args.pretrained"] = pretrained_argument(args.pretrained)
     data = "data.init_args."
     for key, value in (("trainer.max_epochs", args.epochs), (data + "batch_size", args.batch_size),
                        ("trainer.accelerator", args.accelerator), ("trainer.devices", args.devices),

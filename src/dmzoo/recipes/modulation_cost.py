@@ -24,7 +24,7 @@ import time
 import lightning as L
 
 import dmzoo
-from dmzoo.reproduce import Experiment, recipe_parser, resolve_budget, resolve_config, run_experiments
+from dmzoo.reproduce import Experiment, demo_steps, recipe_parser, resolve_budget, run_experiments
 
 #: Label -> (the model without the backbone suffix, its shipped Matterport3D config).
 VARIANTS = {"LRN": ("lrn", "matterport_lrn_b4"), "DM-LRN": ("dm_lrn", "matterport_dm_lrn_b4"),
@@ -64,8 +64,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.overrides = {k: v for k, v in args.overrides.items()
                           if k not in ("data", "trainer.limit_val_batches", "trainer.log_every_n_steps")}
         if args.steps is not None:
-            batch_size = args.batch_size or resolve_config("demo")["data"]["init_args"]["batch_size"]
-            args.overrides["data.init_args.samples_per_epoch"] = args.steps * batch_size
+            args.overrides.update(demo_steps(args.steps, args.batch_size))
     elif args.steps is not None:
         parser.error("--steps sets the budget on the embedded sample; on real data use --epochs")
     return args
