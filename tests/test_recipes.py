@@ -55,10 +55,11 @@ def test_mp3d_table_smoke_and_rerun_skips(tmp_path, capsys):
     out = tmp_path / "mp3d"
     load("mp3d_table").main(["--out", str(out)])
     check_table(out, "mp3d_test", ["DM-LRN", "LRN", "LRN + mask"])
-    for run in ("DM-LRN", "LRN", "LRN_+_mask"):
+    for run, smoke_model in (("DM-LRN", "dm_lrn_b0"), ("LRN", "lrn_b0"), ("LRN_+_mask", "lrn_mask_b0")):
         assert (out / run / "checkpoints" / "last.ckpt").is_file()
         config = yaml.safe_load((out / run / "config.yaml").read_text())
         model = config["model"]["init_args"]
+        assert model["model"] == smoke_model  # the config's variant (B4 in the paper) on B0
         assert model["loss"] == "pairwise_log_l1" and model["align_median"]
         assert config["seed_everything"] == 0 and model["channels_last"]  # the config's, not drifted
         assert config["trainer"]["precision"] == default_precision()

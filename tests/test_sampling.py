@@ -28,6 +28,7 @@ from dmzoo.data.emulation import (
     calibrate_area_threshold,
     list_emulators,
     seeded_rng,
+    shared_cache,
 )
 
 
@@ -368,7 +369,7 @@ def test_disk_cache_is_shared_between_cache_objects(tmp_path) -> None:
 
 def test_emulators_pickle_with_an_empty_cache() -> None:
     rgb, depth = embedded_sample()
-    emulator = build_emulator("felzenszwalb")
+    emulator = build_emulator("felzenszwalb", cache=SegmentationCache())
     want = emulator(rgb, depth, seeded_rng(0, 0), key=0)
     clone = pickle.loads(pickle.dumps(emulator))
     clone_cache = clone.stages[0].cache
@@ -376,6 +377,19 @@ def test_emulators_pickle_with_an_empty_cache() -> None:
     np.testing.assert_array_equal(clone(rgb, depth, seeded_rng(0, 0), key=0), want)
     for name in list_emulators():
         pickle.loads(pickle.dumps(build_emulator(name)))
+
+
+def test_default_emulators_share_the_process_cache() -> None:
+    rgb, depth = embedded_sample()
+    first, second = build_emulator("felzenszwalb"), build_emulator("felzenszwalb")
+    assert first.stages[0].cache is second.stages[0].cache is shared_cache()
+    misses = shared_cache().misses
+    key = ("shared-cache-test", rgb.shape)
+    got = first(rgb, depth, seeded_rng(0, 0), key=key)
+    np.testing.assert_array_equal(second(rgb, depth, seeded_rng(0, 0), key=key), got)
+    assert shared_cache().misses == misses + 1  # the second emulator reused the first one's segments
+    # Pickled (a DataLoader worker), the shared cache is the receiving process's own, not a copy.
+    assert pickle.loads(pickle.dumps(first)).stages[0].cache is shared_cache()
 
 
 # --------------------------------------------------------------------------------------------

@@ -218,10 +218,22 @@ def experiment_overrides(experiment: Experiment, run_dir: Path, args: argparse.N
     # even when CheckpointOnException wrote it: no last-v1.ckpt.
     overrides = {**args.overrides, **experiment.overrides, "trainer.default_root_dir": os.fspath(run_dir),
                  "checkpoint.save_top_k": 0, "checkpoint.enable_version_counter": False}
+    model = overrides.get("model.init_args.model") or resolve_config(experiment.config)["model"]["init_args"]["model"]
     if getattr(args, "checkpoint", None):
-        model = overrides.get("model.init_args.model") or resolve_config(experiment.config)["model"]["init_args"]["model"]
         overrides.update({f"model.init_args.{k}": v for k, v in trained_weights(model, args.checkpoint).items()})
+    elif getattr(args, "smoke", False) and "model.init_args.model" not in overrides:
+        overrides["model.init_args.model"] = smoke_model(model)
     return overrides
+
+
+def smoke_model(model: str) -> str:
+    """The model a smoke run trains in place of a config's ``model``: the same variant on the B0 backbone.
+
+    A smoke run checks a recipe's machinery, not its accuracy, and B0 trains about 4x faster than
+    the paper's B4. A recipe whose experiments name their models (the backbone ablation) keeps them.
+    """
+    variant, backbone = model.rsplit("_b", 1) if "_b" in model else (model, "")
+    return f"{variant}_b0" if backbone.isdigit() else model
 
 
 def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace) -> dict[str, float]:

@@ -28,7 +28,7 @@ is about 74 % valid, in the 60-85 % range of real indoor ToF / structured-light 
 ``recipes/sampling_strategies.py`` reruns that measurement.
 """
 from dmzoo.data.emulation import holes
-from dmzoo.data.emulation.cache import Segments, SegmentationCache
+from dmzoo.data.emulation.cache import Segments, SegmentationCache, shared_cache
 from dmzoo.data.emulation.common import Emulator, seeded_rng
 from dmzoo.data.emulation.emulators import (BlurredNoiseCorruption, ComposeEmulators, IdentityEmulator,
                                             SegmentAreaMasking, UniformPointSampling, UniformSpatter,
@@ -41,4 +41,4 @@ from dmzoo.data.emulation.transform import EmulateSensor
 __all__ = ["BlurredNoiseCorruption", "ComposeEmulators", "EmulateSensor", "Emulator", "FelzenszwalbSegmenter",
            "IdentityEmulator", "QuickshiftSegmenter", "SegmentAreaMasking", "SegmentationCache", "Segmenter",
            "Segments", "SlicSegmenter", "UniformPointSampling", "UniformSpatter", "build_emulator",
-           "calibrate_area_threshold", "holes", "list_emulators", "register_emulator", "seeded_rng"]
+           "calibrate_area_threshold", "holes", "list_emulators", "register_emulator", "seeded_rng", "shared_cache"]

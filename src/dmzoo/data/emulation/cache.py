@@ -82,7 +82,8 @@ class SegmentationCache:
             or several workers. Keys must have a stable ``repr`` (ints, strings, tuples).
 
     Pickling keeps the settings and drops the in-memory entries, so a cache shipped to a
-    DataLoader worker starts empty instead of copying the parent's entries.
+    DataLoader worker starts empty instead of copying the parent's entries; the process-wide
+    :func:`shared_cache` unpickles as the receiving process's own.
     """
 
     def __init__(self, max_bytes: int = 256 * 2**20,
@@ -102,6 +103,11 @@ class SegmentationCache:
 
     def __len__(self) -> int:
         return len(self._entries)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        if self is _SHARED:
+            return shared_cache, ()
+        return super().__reduce__()
 
     def __getstate__(self) -> dict[str, Any]:
         return {"max_bytes": self.max_bytes, "directory": self.directory}
@@ -193,3 +199,19 @@ class SegmentationCache:
         except BaseException:
             Path(handle.name).unlink(missing_ok=True)
             raise
+
+
+_SHARED: SegmentationCache | None = None
+
+
+def shared_cache() -> SegmentationCache:
+    """The process's default :class:`SegmentationCache`, used by every emulator not given its own.
+
+    One memory bound per process, and a frame segmented for one run is served to the next run
+    in the same process (a recipe's several fits, a fit and its test), since entries are keyed
+    by the segmenter's parameters and checked against the image.
+    """
+    global _SHARED
+    if _SHARED is None:
+        _SHARED = SegmentationCache()
+    return _SHARED

@@ -8,7 +8,7 @@ from collections.abc import Hashable, Iterable
 import numpy as np
 from scipy import ndimage
 
-from dmzoo.data.emulation.cache import Segments, SegmentationCache
+from dmzoo.data.emulation.cache import Segments, SegmentationCache, shared_cache
 from dmzoo.data.emulation.common import (FELZENSZWALB_AREA_THRESHOLD, NOISE_RATE, Emulator, ValueOrRange,
                                          check_range, check_rgbd, check_rng, describe, draw, format_range)
 from dmzoo.data.emulation.segmenters import Segmenter
@@ -23,8 +23,9 @@ class SegmentAreaMasking:
             segments with ``area < area_threshold * H * W`` pixels are zeroed, the others kept.
             A ``(low, high)`` pair draws a new threshold uniformly on every call, which varies
             the masks between epochs even though the segmentation is cached.
-        cache: the :class:`SegmentationCache` to use; by default a private one. Pass
-            ``SegmentationCache(max_bytes=0)`` to disable, or share one between emulators.
+        cache: the :class:`SegmentationCache` to use; by default the process-wide
+            :func:`~dmzoo.data.emulation.cache.shared_cache`. Pass ``SegmentationCache()`` for a
+            private one, ``SegmentationCache(max_bytes=0)`` to disable.
     """
 
     def __init__(self, segmenter: Segmenter, area_threshold: ValueOrRange = FELZENSZWALB_AREA_THRESHOLD,
@@ -36,7 +37,7 @@ class SegmentAreaMasking:
             raise ValueError(f"cache must be a SegmentationCache or None, got {describe(cache)}")
         self.segmenter = segmenter
         self.area_threshold = check_range("area_threshold", area_threshold, 0.0, 1.0)
-        self.cache = SegmentationCache() if cache is None else cache
+        self.cache = shared_cache() if cache is None else cache
 
     def __repr__(self) -> str:
         return (f"SegmentAreaMasking({self.segmenter!r}, "
