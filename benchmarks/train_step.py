@@ -12,6 +12,7 @@ growth of the process's peak RSS over the model's construction (a coarse upper b
     python benchmarks/train_step.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
     python benchmarks/train_step.py --builds authors timm --modes fp32 channels-last+bf16
     python benchmarks/train_step.py --quick       # under 5 minutes on a 2-core CPU
+    python benchmarks/train_step.py --frozen-bn   # the step after epoch 1 (batch norm frozen)
 
 The last line compares the default training path (channels-last, plus bf16 autocast where
 ``dmzoo.precision.default_precision`` finds native bf16) with the same model's fp32 NCHW eager
@@ -29,6 +30,7 @@ import time
 import torch
 
 import dmzoo
+from dmzoo.callbacks import batch_norm_layers
 from dmzoo.precision import default_precision
 
 
@@ -57,7 +59,7 @@ def timed(fn, repeats: int, device: torch.device) -> float:
 
 
 def bench(name: str, build: str, mode: str, batch: int, size: tuple[int, int], repeats: int,
-          device: torch.device) -> dict[str, float]:
+          device: torch.device, frozen_bn: bool = False) -> dict[str, float]:
     torch.manual_seed(0)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     model = dmzoo.create_model(name, build=build).to(device)
@@ -72,6 +74,8 @@ def bench(name: str, build: str, mode: str, batch: int, size: tuple[int, int], r
     if channels_last:
         rgb = rgb.contiguous(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+    frozen = batch_norm_layers(model) if frozen_bn else []
+    frozen_affine = [p for layer in frozen for p in (layer.weight, layer.bias) if p is not None]
 
     def step() -> None:
         with torch.autocast(device.type, dtype=dtype or torch.float32, enabled=dtype is not None):
@@ -79,6 +83,8 @@ def bench(name: str, build: str, mode: str, batch: int, size: tuple[int, int], r
         loss = (out.float() - gt.log()).abs().mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        for parameter in frozen_affine:  # what BatchNormSchedule does after its first epoch
+            parameter.grad = None
         optimizer.step()
 
     def forward() -> None:
@@ -94,6 +100,8 @@ def bench(name: str, build: str, mode: str, batch: int, size: tuple[int, int], r
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
     model.train()
+    for layer in frozen:
+        layer.eval()
     start = time.perf_counter()
     step()  # the first step, which includes torch.compile's compilation when compiled
     sync(device)
@@ -119,13 +127,16 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="also time torch.compile(model)")
     parser.add_argument("--quick", action="store_true",
                         help="batch 4 at 128x160, the authors' build, fp32 and the default path only")
+    parser.add_argument("--frozen-bn", action="store_true",
+                        help="time the step of epochs 2 to 100 of the paper's schedule: batch norm in "
+                             "eval mode and its affine weights fixed (BatchNormSchedule)")
     parser.add_argument("--worker", help=argparse.SUPPRESS)  # one row, in a fresh process
     args = parser.parse_args()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if args.worker:
         name, build, mode = json.loads(args.worker)
         print(json.dumps(bench(name, build, mode, args.batch, tuple(args.size), args.repeats,
-                               device)))
+                               device, args.frozen_bn)))
         return
     default_mode = "channels-last+bf16" if default_precision(device.type) == "bf16-mixed" else "channels-last"
     if args.quick:
@@ -133,7 +144,8 @@ def main() -> None:
         args.modes = ["fp32", default_mode]
     modes = list(args.modes) + ([default_mode + "+compiled"] if args.compile else [])
     where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
-    print(f"device: {where}; batch {args.batch} at {args.size[0]}x{args.size[1]}; median of {args.repeats}")
+    print(f"device: {where}; batch {args.batch} at {args.size[0]}x{args.size[1]}; median of {args.repeats}"
+          + ("; batch norm frozen (epochs 2 to 100)" if args.frozen_bn else "; batch norm training (epoch 1)"))
     header = (f"{'model':<11}{'build':<9}{'mode':<24}{'train step s':>13}{'img/s':>8}"
               f"{'vs fp32':>9}{'vs authors':>11}{'forward s':>11}{'bs1 latency ms':>16}"
               f"{'peak MB':>9}{'compile s':>11}")
@@ -145,7 +157,7 @@ def main() -> None:
             for build in args.builds:
                 command = [sys.executable, __file__, "--worker", json.dumps([name, build, mode]),
                            "--batch", str(args.batch), "--size", *map(str, args.size),
-                           "--repeats", str(args.repeats)]
+                           "--repeats", str(args.repeats)] + (["--frozen-bn"] if args.frozen_bn else [])
                 result = subprocess.run(command, capture_output=True, text=True)
                 if result.returncode:  # say why in one line, and go on with the other rows
                     reason = (result.stderr.strip().splitlines() or ["no error output"])[-1]
