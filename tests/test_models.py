@@ -287,3 +287,71 @@ def test_compiled_models_take_the_authors_projection_path_and_exported_graphs_th
     torch.compile(lambda x: probe(x, "compile"), backend="eager")(torch.ones(1))
     torch.jit.trace(lambda x: probe(x, "trace"), torch.ones(1), check_trace=False)
     assert seen == {"eager": (False, False), "compile": (True, False), "trace": (True, True)}
+
+
+@pytest.mark.parametrize("build,expected", [("authors", (12, 4)), ("timm", (16, 0))])
+def test_depthwise_layers_compute_in_fp32_under_cpu_autocast(build, expected):
+    from torch.nn.functional import conv2d
+
+    from dmzoo.models.encoder import CPUAutocastFP32, DepthwiseConv2d, TFSameConv2d, TFSameDepthwiseConv2d
+
+    encoder = dmzoo.create_model("dm_lrn_b0", build=build).encoder
+    layers = [m for m in encoder.modules() if isinstance(m, torch.nn.Conv2d) and 1 < m.groups == m.in_channels]
+    counts = (sum(type(m) is DepthwiseConv2d for m in layers), sum(type(m) is TFSameDepthwiseConv2d for m in layers))
+    assert counts == expected and sum(counts) == len(layers) == 16  # one in each of B0's 16 blocks
+    torch.manual_seed(0)
+    for layer in (layers[0], next(m for m in layers if m.stride == (2, 2))):
+        x = torch.randn(2, layer.in_channels, 11, 13).to(torch.bfloat16).requires_grad_(True)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = layer(x)
+        assert out.dtype == torch.bfloat16
+        with torch.no_grad():
+            fp32 = super(CPUAutocastFP32, layer).forward(x.float())  # the layer's own convolution in fp32
+        assert torch.equal(out, fp32.to(torch.bfloat16))  # computed in fp32, rounded once
+        if not isinstance(layer, TFSameConv2d):
+            assert torch.equal(fp32, conv2d(x.float(), layer.weight, None, layer.stride, layer.padding, 1, layer.groups))
+        out.float().square().sum().backward()
+        assert layer.weight.grad.dtype == torch.float32 and x.grad.dtype == torch.bfloat16
+        assert layer.weight.grad.abs().sum() > 0
+        with torch.no_grad():  # outside autocast: the plain convolution, in the input's dtype
+            assert torch.equal(layer(x.float()), fp32)
+
+
+@pytest.mark.parametrize("shape,channels_last", [((2, 3, 67, 83), False), ((2, 5, 64, 96), True)])
+def test_shared_bilinear_downsamples_have_the_separate_resizes_values_and_gradients(shape, channels_last):
+    from torch.nn.functional import interpolate
+
+    from dmzoo.models.modulation import bilinear_downsamples
+
+    torch.manual_seed(0)
+    x = torch.randn(shape, dtype=torch.float64)
+    x = x.contiguous(memory_format=torch.channels_last if channels_last else torch.contiguous_format)
+    x.requires_grad_(True)
+    strides = [16, 8, 4, 2]
+    shared = bilinear_downsamples(x, strides)
+    separate = [interpolate(x, scale_factor=1 / s, mode="bilinear", align_corners=False) for s in strides]
+    grads = [torch.randn_like(r) for r in separate]
+    for a, b in zip(shared, separate):
+        assert torch.equal(a, b)
+    got, = torch.autograd.grad(shared, x, grads)
+    want, = torch.autograd.grad(separate, x, grads)
+    torch.testing.assert_close(got, want, rtol=1e-13, atol=1e-13)
+    assert got.is_contiguous(memory_format=torch.channels_last) == channels_last
+    # Unused outputs contribute nothing; odd strides are refused.
+    only_first, = torch.autograd.grad(bilinear_downsamples(x, strides)[0], x, grads[0])
+    torch.testing.assert_close(only_first, torch.autograd.grad(separate[0], x, grads[0])[0])
+    with pytest.raises(ValueError, match="even strides"):
+        bilinear_downsamples(x, [3])
+
+
+def test_dm_lrn_gradients_are_those_of_separate_mask_resizes(rgbd):
+    rgb, depth = rgbd(h=96, w=128, seed=0)
+    grads = []
+    for shared in (True, False):
+        torch.manual_seed(0)
+        model = dmzoo.create_model("dm_lrn_b0", drop_path_rate=0.0).double()
+        if not shared:
+            model.modulation.resized_mask_features = lambda features: [None] * 6
+        model(rgb.double(), depth.double()).square().mean().backward()
+        grads.append(torch.cat([p.grad.flatten() for p in model.modulation.parameters()]))
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-10, atol=1e-12)

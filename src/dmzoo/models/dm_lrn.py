@@ -117,10 +117,12 @@ class DMLRN(DepthCompletionNet):
         if not self.modulated:
             return self.head(self.decoder(features), size)
         mask_features = self.modulation.mask_encoder(mask)
-        refine = [partial(self.modulation.block, i, mask_features=mask_features)
-                  for i in range(self.modulation.num_decoder_blocks)]
+        resized = self.modulation.resized_mask_features(mask_features)
+        decoder_blocks = self.modulation.num_decoder_blocks
+        refine = [partial(self.modulation.block, i, mask_features=mask_features, resized=resized[i])
+                  for i in range(decoder_blocks)]
         x = self.decoder(features, refine)
-        return self.head(self.modulation.upsample(x, mask_features, size))
+        return self.head(self.modulation.upsample(x, mask_features, size, resized[decoder_blocks:]))
 
 
 def _builder(variant: str, backbone: int):

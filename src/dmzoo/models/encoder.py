@@ -94,6 +94,52 @@ def use_tf_same_conv(model: nn.Module) -> None:
                 setattr(module, name, conv)
 
 
+class CPUAutocastFP32:
+    """Mixin for a depthwise convolution: under CPU autocast it computes in fp32.
+
+    On the CPU, oneDNN's bf16 backward of a depthwise convolution is 3 to 5 times slower than its
+    fp32 one, while the two forwards cost about the same (``benchmarks/depthwise_precision.py``).
+    So under CPU autocast these layers take an fp32 input and return the autocast dtype: the
+    step is faster, and the layer is computed more precisely, not less. Elsewhere (fp32, a GPU)
+    nothing changes.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+            with torch.autocast("cpu", enabled=False):
+                return super().forward(x.float()).to(torch.get_autocast_dtype("cpu"))
+        return super().forward(x)
+
+
+class DepthwiseConv2d(CPUAutocastFP32, nn.Conv2d):
+    """A depthwise ``nn.Conv2d`` computed in fp32 under CPU autocast."""
+
+
+class TFSameDepthwiseConv2d(CPUAutocastFP32, TFSameConv2d):
+    """A depthwise :class:`TFSameConv2d` computed in fp32 under CPU autocast."""
+
+
+def use_fp32_depthwise(model: nn.Module) -> int:
+    """Make every depthwise convolution of ``model`` compute in fp32 under CPU autocast.
+
+    The layers keep their parameters and names, so state dicts are unchanged. Returns how many
+    layers changed.
+    """
+    changed = 0
+    for module in list(model.modules()):
+        for name, child in list(module.named_children()):
+            kind = {nn.Conv2d: DepthwiseConv2d, TFSameConv2d: TFSameDepthwiseConv2d}.get(type(child))
+            if kind is None or not 1 < child.groups == child.in_channels == child.out_channels:
+                continue
+            conv = kind(child.in_channels, child.out_channels, child.kernel_size, child.stride,
+                        child.padding, child.dilation, child.groups, child.bias is not None,
+                        child.padding_mode)
+            conv.weight, conv.bias = child.weight, child.bias
+            setattr(module, name, conv)
+            changed += 1
+    return changed
+
+
 class InputStem(nn.Module):
     """The authors' extra stem: conv 7x7 (``in_chans`` -> 3, bias) + BatchNorm + ReLU.
 
@@ -139,6 +185,7 @@ class EfficientNetEncoder(nn.Module):
         body_chans = 3 if stem == "conv7x7" else in_chans
         body = self._create(name, body_chans, pretrained, drop_path_rate=drop_path_rate, **bn)
         use_tf_same_conv(body)
+        use_fp32_depthwise(body)
         self.stem = InputStem(in_chans, bn_momentum or 0.1) if stem == "conv7x7" else nn.Identity()
         self.conv_stem, self.bn1, self.blocks = body.conv_stem, body.bn1, body.blocks
         stage_ends = torch.tensor([len(s) for s in self.blocks]).cumsum(0).tolist()

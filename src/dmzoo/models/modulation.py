@@ -18,6 +18,52 @@ def _at_least(value, minimum: int):
     return torch.sym_max(value, minimum)
 
 
+class _SharedBilinearDownsample(torch.autograd.Function):
+    """``F.interpolate(x, scale_factor=1 / s, mode="bilinear")`` for several even strides ``s`` at once.
+
+    The forward is exactly those resizes. The backward is their exact adjoint: at scale
+    ``1 / s`` (``s`` even) each output is the mean of the 2x2 pixels at its centre, so each
+    gradient is spread back by four strided additions into one shared zero buffer. Separate
+    resizes would each fill and then add a full-resolution gradient, which costs more than
+    the resizes themselves in a training step.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, *strides: int) -> tuple[torch.Tensor, ...]:
+        ctx.strides, ctx.shape, ctx.dtype = strides, x.shape, x.dtype
+        ctx.set_materialize_grads(False)  # an unused resize passes None, and costs nothing
+        ctx.channels_last = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+        return tuple(F.interpolate(x, scale_factor=1 / s, mode="bilinear", align_corners=False)
+                     for s in strides)
+
+    @staticmethod
+    def backward(ctx, *grads: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        layout = torch.channels_last if ctx.channels_last else torch.contiguous_format
+        accumulate = torch.promote_types(ctx.dtype, torch.float32)  # bf16 gradients add up in fp32
+        device = next(g for g in grads if g is not None).device
+        total = torch.zeros(ctx.shape, dtype=accumulate, device=device).contiguous(memory_format=layout)
+        for s, grad in zip(ctx.strides, grads):
+            if grad is None:
+                continue
+            quarter = grad.to(accumulate) * 0.25
+            h, w = grad.shape[-2:]
+            for row in (s // 2 - 1, s // 2):
+                for col in (s // 2 - 1, s // 2):
+                    total[..., row:row + s * h:s, col:col + s * w:s] += quarter
+        return (total.to(ctx.dtype), *([None] * len(ctx.strides)))
+
+
+def bilinear_downsamples(x: torch.Tensor, strides: Sequence[int]) -> list[torch.Tensor]:
+    """``x`` resized bilinearly by ``1 / s`` for each even ``s`` in ``strides``, with one shared backward."""
+    if any(s % 2 for s in strides):
+        raise ValueError(f"bilinear_downsamples takes even strides, got {tuple(strides)}")
+    if not strides:
+        return []
+    if not (torch.is_grad_enabled() and x.requires_grad):
+        return [F.interpolate(x, scale_factor=1 / s, mode="bilinear", align_corners=False) for s in strides]
+    return list(_SharedBilinearDownsample.apply(x, *strides))
+
+
 class MaskEncoder(nn.Module):
     """Encode the validity mask at full resolution: conv3x3 1->32, LReLU, conv3x3 32->64, LReLU.
 
@@ -127,11 +173,22 @@ class MaskProjection(nn.Module):
         self.conv = conv3x3(in_channels, out_channels, padding=0 if mode == "scale_factor" else 1)
         self.act = nn.LeakyReLU(negative_slope)
 
-    def forward(self, mask_features: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    def takes_authors_path(self, mask_features: torch.Tensor) -> bool:
+        """Whether :meth:`forward` resizes ``mask_features`` exactly as the authors' model does."""
+        height, width = mask_features.shape[-2:]
+        return (self.mode == "scale_factor" and not in_export()
+                and height >= 3 * self.stride and width >= 3 * self.stride)
+
+    def forward(self, mask_features: torch.Tensor, ref: torch.Tensor,
+                resized: torch.Tensor | None = None) -> torch.Tensor:
+        """Project ``mask_features`` to the scale of ``ref``; ``resized``, when given, is
+        ``mask_features`` already resized by ``1 / stride`` (the authors' path)."""
+        if resized is not None:
+            return self.act(self.conv(resized))
         if self.mode == "size":
             return self.act(self.conv(resize(mask_features, ref.shape[-2:])))
         s, (height, width) = self.stride, mask_features.shape[-2:]
-        if not in_export() and height >= 3 * s and width >= 3 * s:  # the authors' computation
+        if self.takes_authors_path(mask_features):
             m = mask_features
             if s > 1:
                 m = F.interpolate(m, scale_factor=1 / s, mode="bilinear", align_corners=False)
@@ -190,16 +247,27 @@ class DecoderModulation(nn.Module):
         self.num_decoder_blocks = len(decoder_channels)
         self.upsample_align_corners = upsample_align_corners
 
-    def block(self, index: int, x: torch.Tensor, mask_features: torch.Tensor) -> torch.Tensor:
-        """Apply SPADE block ``index`` to ``x``, modulated by the shared mask features."""
-        return self.blocks[index](x, self.projections[index](mask_features, x))
+    def resized_mask_features(self, mask_features: torch.Tensor) -> list[torch.Tensor | None]:
+        """Per block, the mask features resized by ``1 / stride`` where its projection takes the
+        authors' path (``None`` elsewhere), all resized together (:func:`bilinear_downsamples`)."""
+        chosen = [i for i, p in enumerate(self.projections)
+                  if p.stride > 1 and p.takes_authors_path(mask_features)]
+        resized = bilinear_downsamples(mask_features, [self.projections[i].stride for i in chosen])
+        by_block = dict(zip(chosen, resized))
+        return [by_block.get(i) for i in range(len(self.projections))]
 
-    def upsample(self, x: torch.Tensor, mask_features: torch.Tensor,
-                 size: tuple[int, int]) -> torch.Tensor:
+    def block(self, index: int, x: torch.Tensor, mask_features: torch.Tensor,
+              resized: torch.Tensor | None = None) -> torch.Tensor:
+        """Apply SPADE block ``index`` to ``x``, modulated by the shared mask features
+        (``resized``: those of :meth:`resized_mask_features` for this block)."""
+        return self.blocks[index](x, self.projections[index](mask_features, x, resized))
+
+    def upsample(self, x: torch.Tensor, mask_features: torch.Tensor, size: tuple[int, int],
+                 resized: Sequence[torch.Tensor | None] = (None, None)) -> torch.Tensor:
         """The last two blocks: stride 4 -> up to ceil(H/2) -> block -> up to ``size`` -> block.
 
         Going to explicit sizes keeps the output at the input's H x W for any size.
         """
         first, corners = self.num_decoder_blocks, self.upsample_align_corners
-        x = self.block(first, resize(x, half_size(size), corners), mask_features)
-        return self.block(first + 1, resize(x, size, corners), mask_features)
+        x = self.block(first, resize(x, half_size(size), corners), mask_features, resized[0])
+        return self.block(first + 1, resize(x, size, corners), mask_features, resized[1])
