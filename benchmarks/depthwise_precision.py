@@ -20,16 +20,7 @@ import torch
 
 import dmzoo
 from dmzoo.models.encoder import CPUAutocastFP32, DepthwiseConv2d, TFSameConv2d, TFSameDepthwiseConv2d
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return sorted(times)[len(times) // 2]
+from profile_step import median_time  # this folder's
 
 
 def depthwise_inputs(model: torch.nn.Module, rgb: torch.Tensor, depth: torch.Tensor) -> dict:
