@@ -98,7 +98,7 @@ class CPUAutocastFP32:
     """Mixin for a depthwise convolution: under CPU autocast it computes in fp32.
 
     On the CPU, oneDNN's bf16 backward of a depthwise convolution is 3 to 5 times slower than its
-    fp32 one, while the two forwards cost about the same (``benchmarks/depthwise_precision.py``).
+    fp32 one, while the two forwards cost about the same (``benchmarks/training_levers.py``).
     So under CPU autocast these layers take an fp32 input and return the autocast dtype: the
     step is faster, and the layer is computed more precisely, not less. Elsewhere (fp32, a GPU)
     nothing changes.

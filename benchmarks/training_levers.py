@@ -1,14 +1,16 @@
-"""Depthwise convolutions in fp32 under CPU bf16 autocast: per layer, and in the whole training step.
+"""The exact CPU training levers of DM-LRN, each switched off in turn, side by side in one run.
 
-dmzoo's encoder computes its depthwise convolutions in fp32 under CPU autocast
-(``dmzoo.models.encoder.CPUAutocastFP32``). This script measures why, side by side in one run:
+dmzoo computes the encoder's depthwise convolutions in fp32 under CPU autocast
+(``dmzoo.models.encoder.CPUAutocastFP32``) and gives the mask features' ``1/stride`` resizes one
+shared backward (``dmzoo.models.modulation.bilinear_downsamples``). This script measures both:
 
 1. every distinct depthwise layer of the model at the benchmark size, forward + backward, in
    bf16 and in fp32 (both channels-last);
-2. the default training step (channels-last + bf16 autocast) with those layers in fp32 (dmzoo)
-   and in bf16 (autocast's own choice), interleaved repetitions.
+2. the default training step (channels-last + bf16 autocast) as dmzoo runs it, with the
+   depthwise layers left to autocast (bf16), and with five separate resizes; interleaved
+   repetitions.
 
-    python benchmarks/depthwise_precision.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
+    python benchmarks/training_levers.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
 """
 from __future__ import annotations
 
@@ -93,9 +95,12 @@ def main() -> None:
         print(f"{'all depthwise layers':<44}{total[torch.bfloat16]:9.1f}{total[torch.float32]:9.1f}"
               f"{total[torch.bfloat16] / total[torch.float32]:9.2f}x")
 
-        torch.manual_seed(0)
-        variants = {"fp32 depthwise (dmzoo)": model,
-                    "bf16 depthwise": bf16_depthwise(dmzoo.create_model(name).to(memory_format=torch.channels_last))}
+        separate = dmzoo.create_model(name).to(memory_format=torch.channels_last)
+        blocks = len(separate.modulation.projections)
+        separate.modulation.resized_mask_features = lambda features: [None] * blocks
+        variants = {"dmzoo": model,
+                    "bf16 depthwise": bf16_depthwise(dmzoo.create_model(name).to(memory_format=torch.channels_last)),
+                    "separate resizes": separate}
         optimizers = {k: torch.optim.Adam(m.parameters(), lr=1e-4) for k, m in variants.items()}
 
         def step(key: str) -> None:
@@ -117,8 +122,9 @@ def main() -> None:
         median = {k: sorted(v)[len(v) // 2] for k, v in times.items()}
         for key, seconds in median.items():
             print(f"train step, channels-last + bf16, {key:<24}{seconds:8.3f} s")
-        summary.append(f"{name} {median['bf16 depthwise'] / median['fp32 depthwise (dmzoo)']:.2f}x")
-    print("\ntrain step with fp32 depthwise vs bf16 depthwise: " + ", ".join(summary))
+        summary.append(f"{name} {median['bf16 depthwise'] / median['dmzoo']:.2f}x and "
+                       f"{median['separate resizes'] / median['dmzoo']:.2f}x")
+    print("\ndmzoo's train step against bf16 depthwise layers and against separate resizes: " + ", ".join(summary))
 
 
 if __name__ == "__main__":
