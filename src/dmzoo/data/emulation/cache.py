@@ -104,10 +104,10 @@ class SegmentationCache:
     def __len__(self) -> int:
         return len(self._entries)
 
-    def __reduce__(self) -> tuple[Any, ...]:
+    def __reduce_ex__(self, protocol: Any) -> Any:
         if self is _SHARED:
             return shared_cache, ()
-        return super().__reduce__()
+        return super().__reduce_ex__(protocol)
 
     def __getstate__(self) -> dict[str, Any]:
         return {"max_bytes": self.max_bytes, "directory": self.directory}
