@@ -229,8 +229,8 @@ def experiment_overrides(experiment: Experiment, run_dir: Path, args: argparse.N
 def smoke_model(model: str) -> str:
     """The model a smoke run trains in place of a config's ``model``: the same variant on the B0 backbone.
 
-    A smoke run checks a recipe's machinery, not its accuracy, and B0 trains about 4x faster than
-    the paper's B4. A recipe whose experiments name their models (the backbone ablation) keeps them.
+    A smoke run checks a recipe's machinery, not its accuracy, so it takes the cheapest backbone.
+    A recipe whose experiments name their models (the backbone ablation) keeps them.
     """
     variant, backbone = model.rsplit("_b", 1) if "_b" in model else (model, "")
     return f"{variant}_b0" if backbone.isdigit() else model

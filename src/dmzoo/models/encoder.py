@@ -97,7 +97,7 @@ def use_tf_same_conv(model: nn.Module) -> None:
 class CPUAutocastFP32:
     """Mixin for a depthwise convolution: under CPU autocast it computes in fp32.
 
-    On the CPU, oneDNN's bf16 backward of a depthwise convolution is 3 to 5 times slower than its
+    On the CPU, oneDNN's bf16 backward of a depthwise convolution is several times slower than its
     fp32 one, while the two forwards cost about the same (``benchmarks/training_levers.py``).
     So under CPU autocast these layers take an fp32 input and return the autocast dtype: the
     step is faster, and the layer is computed more precisely, not less. Elsewhere (fp32, a GPU)
@@ -119,13 +119,11 @@ class TFSameDepthwiseConv2d(CPUAutocastFP32, TFSameConv2d):
     """A depthwise :class:`TFSameConv2d` computed in fp32 under CPU autocast."""
 
 
-def use_fp32_depthwise(model: nn.Module) -> int:
+def use_fp32_depthwise(model: nn.Module) -> None:
     """Make every depthwise convolution of ``model`` compute in fp32 under CPU autocast.
 
-    The layers keep their parameters and names, so state dicts are unchanged. Returns how many
-    layers changed.
+    The layers keep their parameters and names, so state dicts are unchanged.
     """
-    changed = 0
     for module in list(model.modules()):
         for name, child in list(module.named_children()):
             kind = {nn.Conv2d: DepthwiseConv2d, TFSameConv2d: TFSameDepthwiseConv2d}.get(type(child))
@@ -136,8 +134,6 @@ def use_fp32_depthwise(model: nn.Module) -> int:
                         child.padding_mode)
             conv.weight, conv.bias = child.weight, child.bias
             setattr(module, name, conv)
-            changed += 1
-    return changed
 
 
 class InputStem(nn.Module):
