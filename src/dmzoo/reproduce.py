@@ -218,10 +218,13 @@ def experiment_overrides(experiment: Experiment, run_dir: Path, args: argparse.N
     # even when CheckpointOnException wrote it: no last-v1.ckpt.
     overrides = {**args.overrides, **experiment.overrides, "trainer.default_root_dir": os.fspath(run_dir),
                  "checkpoint.save_top_k": 0, "checkpoint.enable_version_counter": False}
+    checkpoint, smoke = getattr(args, "checkpoint", None), getattr(args, "smoke", False)
+    if not (checkpoint or smoke and "model.init_args.model" not in overrides):
+        return overrides
     model = overrides.get("model.init_args.model") or resolve_config(experiment.config)["model"]["init_args"]["model"]
-    if getattr(args, "checkpoint", None):
-        overrides.update({f"model.init_args.{k}": v for k, v in trained_weights(model, args.checkpoint).items()})
-    elif getattr(args, "smoke", False) and "model.init_args.model" not in overrides:
+    if checkpoint:
+        overrides.update({f"model.init_args.{k}": v for k, v in trained_weights(model, checkpoint).items()})
+    else:
         overrides["model.init_args.model"] = smoke_model(model)
     return overrides
 
