@@ -12,6 +12,8 @@ import torch
 
 if os.environ.get("PYTEST_XDIST_WORKER"):  # `make test` runs one worker per core: one thread each
     torch.set_num_threads(1)
+# `auto` would export each test's fresh checkpoint (30 s apiece); test_runtimes.py asks for each runtime.
+os.environ.setdefault("DMZOO_RUNTIME", "torch")
 
 
 def pytest_configure(config):

@@ -30,6 +30,7 @@ Other subcommands::
 
     dmzoo verify-data <dataset> <root> [...]            # see dmzoo.data.verify
     dmzoo export  --model dm_lrn_b4.mp3d | --checkpoint run.ckpt --format onnx|torchscript [--output model.onnx]
+                  [--quantize int8 --calibrate <folder with rgb/ depth/>]
     dmzoo convert dm-lrn_b4.pth dm_lrn_b4.ckpt          # an authors' release file -> checkpoint
     dmzoo configs list                                  # the shipped configs
     dmzoo configs copy matterport_dm_lrn_b4 my.yaml     # a shipped config, to edit
@@ -38,6 +39,7 @@ Other subcommands::
                   [--intrinsics FX FY CX CY] [--depth-scale 1000] [--png-scale 1000]
                   [--layout tum|redwood|stray|arkitscenes|scannet_sens] [--stride K]
                   [--confidence-threshold C] [--grid depth|rgb] [-o KEY=VALUE ...]
+                  [--runtime auto|torch|onnxruntime|openvino]
 
 ``dmzoo predict`` runs the folder prediction of :mod:`dmzoo.inference`, unless it is given
 LightningCLI options (``--config``, ``--ckpt_path``, ``--data...``, ``--trainer...``) and no
@@ -363,13 +365,26 @@ def export_main(argv: Sequence[str]) -> int:
     parser.add_argument("--output-kind", choices=("depth", "log_depth"), default="depth",
                         help="graph output: depth in metres, or log depth")
     parser.add_argument("--opset", type=int, default=18, help="ONNX opset version (18 or later)")
+    parser.add_argument("--quantize", choices=("int8",), default=None,
+                        help="ONNX: post-training static int8 quantisation, calibrated on --calibrate; a "
+                             "different function, faster on some CPUs (see docs/design.md for its cost)")
+    parser.add_argument("--calibrate", help="with --quantize: a folder with rgb/ and depth/ frames like "
+                                            "those the model will see")
+    parser.add_argument("--depth-scale", type=float, default=None,
+                        help="--calibrate depth units per metre (default: 1000 for integer files)")
     args = parser.parse_args(list(argv))
+    if args.quantize and (args.format != "onnx" or not args.calibrate):
+        parser.error("--quantize int8 needs --format onnx and --calibrate DIR (frames with rgb/ and depth/)")
     suffix = ".onnx" if args.format == "onnx" else ".pt"
     output = args.output or (os.fspath(Path(args.checkpoint).with_suffix(suffix)) if args.checkpoint
                              else args.model + suffix)
     try:
         path = export_model(args.checkpoint or args.model, output, args.format, (args.height, args.width),
                             args.output_kind, opset=args.opset)
+        if args.quantize:
+            from dmzoo.runtimes import quantize_int8
+
+            path = quantize_int8(path, path, args.calibrate, args.depth_scale)
     except (ValueError, OSError) as error:
         print(f"dmzoo export: error: {error}", file=sys.stderr)
         return 2
@@ -401,6 +416,7 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     from dmzoo.data.layouts import LAYOUTS, open_capture
     from dmzoo.data.verify import predict_options
     from dmzoo.inference import load_module, predict_capture, predict_folder
+    from dmzoo.runtimes import RUNTIMES
 
     parser = argparse.ArgumentParser(
         prog="dmzoo predict", description="Complete the depth of every frame of a folder with rgb/ and depth/, "
@@ -408,6 +424,10 @@ def predict_folder_main(argv: Sequence[str]) -> int:
         epilog="LightningCLI's predict (a config's DataModule, predictions kept in memory, no files): "
                "dmzoo predict --config FILE --ckpt_path CKPT; its options: dmzoo predict --config FILE --help")
     _add_weights_arguments(parser)
+    parser.add_argument("--runtime", choices=("auto", *RUNTIMES), default=None,
+                        help="what runs a --checkpoint: auto (default; $DMZOO_RUNTIME replaces it) is the "
+                             "fastest installed on the CPU, the exported graph cached beside the checkpoint "
+                             "(see dmzoo.runtimes); a --model tag runs on PyTorch")
     parser.add_argument("--input", required=True, help="folder holding rgb/ and depth/, or a capture (--layout)")
     parser.add_argument("--output", required=True, help="folder for <stem>_depth.png, _color.png, .ply")
     parser.add_argument("--depth-scale", type=float, default=None,
@@ -439,17 +459,19 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     try:
         settings, layout_options = predict_options(args.option, args.layout)
         vars(args).update(settings)
-        module = load_module(args.checkpoint or args.model)
+        # A checkpoint file can run as its exported graph (runtime); a tag runs as a loaded module.
+        model = args.checkpoint if args.checkpoint else load_module(args.model)
         if args.layout == "folder":
-            report = predict_folder(module, args.input, args.output, depth_scale=args.depth_scale,
+            report = predict_folder(model, args.input, args.output, depth_scale=args.depth_scale,
                                     png_scale=args.png_scale, intrinsics=args.intrinsics, device=args.device,
-                                    align_median=args.align_median, depth_range=args.depth_range)
+                                    align_median=args.align_median, depth_range=args.depth_range,
+                                    runtime=args.runtime)
         else:
             source = open_capture(args.layout, args.input, stride=args.stride,
                                   confidence_threshold=args.confidence_threshold, grid=args.grid, **layout_options)
-            report = predict_capture(module, source, args.output, png_scale=args.png_scale,
+            report = predict_capture(model, source, args.output, png_scale=args.png_scale,
                                      intrinsics=args.intrinsics, device=args.device, align_median=args.align_median,
-                                     depth_range=args.depth_range)
+                                     depth_range=args.depth_range, runtime=args.runtime)
     except (ValueError, OSError) as error:
         print(f"dmzoo predict: error: {error}", file=sys.stderr)
         return 2

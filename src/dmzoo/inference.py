@@ -38,6 +38,7 @@ from dmzoo.data.layouts import CaptureSource
 from dmzoo.models import PRETRAINED, list_models
 from dmzoo.models.base import DepthCompletionNet
 from dmzoo.module import DepthCompletionSystem
+from dmzoo.runtimes import CompletionSession, Runtime, resolve_runtime, session_for
 
 __all__ = ["FolderPrediction", "Intrinsics", "complete", "load_module", "predict_capture", "predict_folder",
            "write_depth_png", "write_color_png", "write_ply"]
@@ -157,18 +158,37 @@ def _check_frame(rgb: np.ndarray, depth: np.ndarray) -> None:
         raise ValueError("depth has negative values; depth must be metres >= 0 (0 = missing)")
 
 
+def _prepared_depth(rgb: np.ndarray, depth: np.ndarray, depth_scale: float | None, invalid_value: int | None,
+                    depth_range: tuple[float, float] | None) -> np.ndarray:
+    """The frame's depth in metres, float32, once the frame and its depth units are checked."""
+    depth = _depth_in_metres(depth, depth_scale, invalid_value)
+    _check_frame(rgb, depth)
+    check_depth_plausible(depth, "depth", depth_range)
+    return np.ascontiguousarray(depth, dtype=np.float32)
+
+
+def _checked_prediction(completed: np.ndarray) -> np.ndarray:
+    """``completed`` (metres), after checking that every value is finite."""
+    bad = int((~np.isfinite(completed)).sum())
+    if bad:
+        raise ValueError(f"the model predicted {bad} non-finite depth values (NaN or inf) of {completed.size}; its "
+                         "weights are probably corrupt: check the checkpoint, or retrain")
+    return completed
+
+
 @torch.no_grad()
 def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrCheckpoint,
              device: str | torch.device | None = None, align_median: bool | None = None,
              depth_scale: float | None = None, invalid_value: int | None = UINT16_INVALID,
-             depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M) -> np.ndarray:
+             depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M, runtime: Runtime | None = None
+             ) -> np.ndarray:
     """Complete one frame: ``rgb`` (H, W, 3) uint8 and sensor ``depth`` (H, W) metres -> (H, W) float32 metres.
 
     Args:
         rgb, depth: the frame; depth 0 marks missing readings.
-        model_or_checkpoint: a ``DepthCompletionSystem``, a zoo model, a checkpoint path or a
-            pretrained tag such as ``"dm_lrn_b4.mp3d"`` (loaded on each call, downloaded once;
-            load once with :func:`load_module` to complete many frames).
+        model_or_checkpoint: a ``DepthCompletionSystem``, a zoo model, a checkpoint path (loaded
+            once per process) or a pretrained tag such as ``"dm_lrn_b4.mp3d"`` (downloaded once);
+            for many frames, a :class:`~dmzoo.runtimes.CompletionSession` skips the per-call set-up.
         device: where to run (default: the model's device). A model elsewhere is copied there;
             the caller's model is not moved.
         align_median: median-align the prediction to the sensor; default: the module's setting
@@ -178,14 +198,19 @@ def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrChe
         invalid_value: integer depth value meaning "no reading" (65535); None keeps it as depth.
         depth_range: (low, high) metres the median valid depth must lie in, else the scale is
             probably wrong and a ``ValueError`` says so; None skips the check.
+        runtime: ``torch``, ``onnxruntime``, ``openvino`` or ``auto`` (default; see
+            :mod:`dmzoo.runtimes`: the exported graph for a checkpoint on the CPU, else PyTorch).
 
     Raises:
         ValueError: bad arrays, no valid depth, implausible depth units, or a non-finite
             prediction (the model's weights are corrupt).
     """
-    depth = _depth_in_metres(depth, depth_scale, invalid_value)
-    _check_frame(rgb, depth)
-    check_depth_plausible(depth, "depth", depth_range)
+    depth = _prepared_depth(rgb, depth, depth_scale, invalid_value, depth_range)
+    if isinstance(model_or_checkpoint, str) and not Path(model_or_checkpoint).is_file() \
+            and model_or_checkpoint in PRETRAINED:
+        model_or_checkpoint = load_module(model_or_checkpoint)  # a tag: its trained weights, on PyTorch
+    if not isinstance(model_or_checkpoint, nn.Module) or resolve_runtime(runtime, from_file=False) != "torch":
+        return session_for(model_or_checkpoint, runtime, align_median, device).complete(rgb, depth, depth_range=None)
     network, aligned = _as_network(model_or_checkpoint)
     if align_median is None:
         align_median = aligned
@@ -194,17 +219,12 @@ def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrChe
     was_training = network.training
     network.eval()
     rgb_t = rgb_to_tensor(rgb)[None].to(target)
-    depth_t = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None, None].to(target)
+    depth_t = torch.from_numpy(depth)[None, None].to(target)
     try:
         result = network.predict(rgb_t, depth_t, align_median=align_median)
     finally:
         network.train(was_training)
-    completed = result[0, 0].float().cpu().numpy()
-    bad = int((~np.isfinite(completed)).sum())
-    if bad:
-        raise ValueError(f"the model predicted {bad} non-finite depth values (NaN or inf) of {completed.size}; its "
-                         "weights are probably corrupt: check the checkpoint, or retrain")
-    return completed
+    return _checked_prediction(result[0, 0].float().cpu().numpy())
 
 
 def write_depth_png(path: str | os.PathLike, depth: np.ndarray, png_scale: float = 1000.0) -> Path:
@@ -278,8 +298,8 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
                    output_dir: str | os.PathLike, depth_scale: float | None = None, png_scale: float = 1000.0,
                    intrinsics: Intrinsics | Sequence[float] | np.ndarray | None = None,
                    device: str | torch.device | None = None, align_median: bool | None = None,
-                   cmap: str = "turbo", depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M
-                   ) -> FolderPrediction:
+                   cmap: str = "turbo", depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M,
+                   runtime: Runtime | None = None) -> FolderPrediction:
     """Complete every frame of ``input_dir/rgb`` + ``input_dir/depth`` and write the files of the module doc.
 
     The layout is that of :class:`~dmzoo.data.folder.RGBDFolderDataModule` (stems matched across
@@ -298,7 +318,7 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         png_scale: output PNG units per metre (1000: millimetres).
         intrinsics: of the depth grid, ``(fx, fy, cx, cy)`` or a 3x3 matrix; enables the PLY files.
         device: where to run; the model is copied there once, not moved.
-        depth_range: as in :func:`complete`.
+        depth_range, runtime: as in :func:`complete`.
     """
     from dmzoo.data.folder import DEPTH_SUFFIXES, RGB_SUFFIXES, index_folder
     from dmzoo.data.io import check_sizes, read_depth_array, read_rgb, require_dir, resize_rgb
@@ -310,8 +330,7 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         raise ValueError(f"depth_scale and png_scale must be positive (units per metre), got "
                          f"{depth_scale}, {png_scale}")
     camera = Intrinsics.from_any(intrinsics) if intrinsics is not None else None
-    network, aligned = _as_network(model_or_checkpoint)
-    network = _on_device(network, device)
+    session = CompletionSession(model_or_checkpoint, runtime, align_median, device)
     out = Path(output_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -336,19 +355,17 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         except DataError as error:
             report.failed.append(f"{stem}: {error}")
             continue
-        _complete_and_write(network, resize_rgb(rgb, sensor.shape), sensor, stem, out, png_scale, cmap,
-                            camera, aligned if align_median is None else align_median,
-                            f"frame {stem} ({depth_files[stem]})")
+        _complete_and_write(session, resize_rgb(rgb, sensor.shape), sensor, stem, out, png_scale, cmap,
+                            camera, f"frame {stem} ({depth_files[stem]})")
         report.written.append(stem)
     return report
 
 
-def _complete_and_write(network: torch.nn.Module, rgb: np.ndarray, sensor: np.ndarray, name: str,
-                        out: Path, png_scale: float, cmap: str, camera: Intrinsics | None,
-                        align_median: bool, what: str) -> None:
+def _complete_and_write(session: CompletionSession, rgb: np.ndarray, sensor: np.ndarray, name: str,
+                        out: Path, png_scale: float, cmap: str, camera: Intrinsics | None, what: str) -> None:
     """Complete one frame and write its depth PNG, colour PNG and (with ``camera``) PLY."""
     try:
-        depth = complete(rgb, sensor, network, align_median=align_median, depth_range=None)
+        depth = session.complete(rgb, sensor, depth_range=None)
     except ValueError as error:
         raise ValueError(f"{what}: {error}") from error
     target = out / name
@@ -366,8 +383,8 @@ def _complete_and_write(network: torch.nn.Module, rgb: np.ndarray, sensor: np.nd
 def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSource, output_dir: str | os.PathLike,
                     png_scale: float = 1000.0, intrinsics: Intrinsics | Sequence[float] | np.ndarray | None = None,
                     device: str | torch.device | None = None, align_median: bool | None = None,
-                    cmap: str = "turbo", depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M
-                    ) -> FolderPrediction:
+                    cmap: str = "turbo", depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M,
+                    runtime: Runtime | None = None) -> FolderPrediction:
     """Complete every frame of a capture layout (:mod:`dmzoo.data.layouts`) into the files of the module doc.
 
     The PLY files use ``intrinsics`` when given, else the layout's own for each frame. Frames
@@ -381,8 +398,7 @@ def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSourc
     if len(source) == 0:
         raise DataError(f"{source.root}: no frames to predict in this {source.layout} capture")
     camera = Intrinsics.from_any(intrinsics) if intrinsics is not None else None
-    network, aligned = _as_network(model_or_checkpoint)
-    network = _on_device(network, device)
+    session = CompletionSession(model_or_checkpoint, runtime, align_median, device)
     out = Path(output_dir)
     report = FolderPrediction(missing=[str(problem) for problem in source.problems])
     for index in range(len(source)):
@@ -395,8 +411,7 @@ def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSourc
         frame_camera = camera or (Intrinsics.from_any(frame.intrinsics) if frame.intrinsics is not None else None)
         if frame_camera is None:
             report.without_ply.append(frame.name)
-        _complete_and_write(network, frame.rgb, frame.depth, frame.name, out, png_scale, cmap,
-                            frame_camera, aligned if align_median is None else align_median,
-                            f"frame {frame.name}")
+        _complete_and_write(session, frame.rgb, frame.depth, frame.name, out, png_scale, cmap,
+                            frame_camera, f"frame {frame.name}")
         report.written.append(frame.name)
     return report
