@@ -8,9 +8,9 @@ model on one runtime for frame-by-frame use; ``dmzoo.complete(..., runtime=...)`
 ``auto`` (the default) runs the exported graph under the first installed runtime of
 :data:`AUTO_ORDER` (the fastest on a CPU, as ``benchmarks/inference.py`` measures it) when the
 model comes from a checkpoint file on the CPU, and PyTorch otherwise: on a GPU, for an in-memory
-network (which has no file to cache its export beside), and for networks that do not export
-(:class:`~dmzoo.models.hub.ForeignDepthNet`). The environment variable ``DMZOO_RUNTIME`` replaces
-``auto`` as the default.
+network (which has no file to cache its export beside), and for networks whose graph does not
+serve every input size (:class:`~dmzoo.models.hub.ForeignDepthNet`: PromptDA exports at one
+size). The environment variable ``DMZOO_RUNTIME`` replaces ``auto`` as the default.
 
 The export (30 to 60 s per model on a 2-core CPU) is paid once: the ONNX graph is cached in
 ``.dmzoo-cache/`` beside the checkpoint (or in ``$XDG_CACHE_HOME/dmzoo`` where that folder is not
@@ -102,7 +102,8 @@ def resolve_runtime(runtime: str | None = None, from_file: bool = True, exportab
     if runtime == "torch":
         return runtime
     if not exportable:
-        raise ValueError(f"runtime {runtime!r} runs the exported ONNX graph, and this network does not export; "
+        raise ValueError(f"runtime {runtime!r} runs an exported ONNX graph of every input size, and this network "
+                         "does not export to one (PromptDA exports at one fixed size: dmzoo export); "
                          "use runtime='torch'")
     if not on_cpu:
         raise ValueError(f"runtime {runtime!r} runs on the CPU; drop device={str(device)!r} or use runtime='torch'")
