@@ -66,6 +66,34 @@ def test_the_export_is_cached_beside_the_checkpoint_by_hash_and_runtime_version(
         CompletionSession(path, EXPORTED[0], align_median=False)
 
 
+# Two OpenVINO sessions freed first-made-first, then a signal with a Python handler (SIGCHLD, as a
+# DataLoader sets it) on the thread that compiled them. Run in a fresh interpreter: it is a crash.
+FREED_OUT_OF_ORDER = """
+import gc, signal, subprocess, sys
+from dmzoo.runtimes import CompletionSession
+first = CompletionSession(sys.argv[1], "openvino")
+second = CompletionSession(sys.argv[1], "openvino")
+del first
+gc.collect()
+del second
+gc.collect()
+signal.signal(signal.SIGCHLD, lambda *args: None)
+subprocess.run([sys.executable, "-c", "pass"], check=True)
+print("signal handled")
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif("openvino" not in EXPORTED, reason="openvino not installed")
+def test_openvino_sessions_freed_in_any_order_leave_signals_working(sessions, checkpoint):
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-c", FREED_OUT_OF_ORDER, str(checkpoint[0])], capture_output=True,
+                            text=True, timeout=300, check=False)
+    assert result.returncode == 0 and "signal handled" in result.stdout, (result.returncode, result.stderr[-2000:])
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not EXPORTED, reason="no exported runtime installed")
 def test_complete_and_predict_with_an_exported_runtime_match_pytorch(sessions, checkpoint, tmp_path, capsys):

@@ -334,6 +334,21 @@ class _OnnxRuntimeEngine:
         return self.session.run([self.output], {"rgb": rgb, "depth": depth})[0]
 
 
+@lru_cache(maxsize=None)
+def _openvino_core() -> Any:
+    """The process's one ``openvino.Core``, shared by every OpenVINO session.
+
+    Each Core's CPU plugin installs an alternate signal stack on the thread that compiles, and
+    restores the previous one when the Core is freed. Freed in another order than they were made,
+    two Cores leave the thread pointing at an unmapped stack, and the next signal with a handler
+    (Python's, e.g. the SIGCHLD handler of a DataLoader) kills the process with SIGSEGV. One Core,
+    kept for the life of the process, never frees its stack.
+    """
+    import openvino
+
+    return openvino.Core()
+
+
 class _OpenVinoEngine:
     """An OpenVINO CPU model in fp32; its IR is cached beside the ONNX file.
 
@@ -344,7 +359,7 @@ class _OpenVinoEngine:
     def __init__(self, path: Path, cache: bool = True) -> None:
         import openvino
 
-        core = openvino.Core()
+        core = _openvino_core()
         ir = _derived(path, "openvino", ".xml")
         if cache and ir.is_file():
             model = core.read_model(os.fspath(ir))
