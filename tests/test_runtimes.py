@@ -94,6 +94,37 @@ def test_openvino_sessions_freed_in_any_order_leave_signals_working(sessions, ch
     assert result.returncode == 0 and "signal handled" in result.stdout, (result.returncode, result.stderr[-2000:])
 
 
+# Counts the usage events that OpenVINO's telemetry would send (none leaves the machine).
+TELEMETRY_EVENTS = """
+import os
+import openvino_telemetry.utils.sender as sender
+sent = []
+sender.TelemetrySender.send = lambda self, backend, message: sent.append(message)
+from dmzoo.runtimes import _openvino_core
+_openvino_core()
+print("events", len(sent), "optout", os.environ["OPENVINO_TELEMETRY_OPTOUT"])
+"""
+
+
+@pytest.mark.skipif("openvino" not in EXPORTED, reason="openvino not installed")
+@pytest.mark.parametrize("user_choice", [None, "0"])
+def test_openvino_telemetry_is_off_unless_the_user_chose(user_choice, monkeypatch):
+    import subprocess
+    import sys
+
+    for variable in ("OPENVINO_TELEMETRY_OPTOUT", "CI", "TF_BUILD", "JENKINS_URL"):  # OpenVINO is quiet in CI
+        monkeypatch.delenv(variable, raising=False)
+    if user_choice is not None:
+        monkeypatch.setenv("OPENVINO_TELEMETRY_OPTOUT", user_choice)
+    result = subprocess.run([sys.executable, "-c", TELEMETRY_EVENTS], capture_output=True, text=True, timeout=120,
+                            check=False)
+    assert result.returncode == 0, result.stderr[-2000:]
+    if user_choice is None:
+        assert "events 0 optout 1" in result.stdout
+    else:
+        assert f"optout {user_choice}" in result.stdout
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not EXPORTED, reason="no exported runtime installed")
 def test_complete_and_predict_with_an_exported_runtime_match_pytorch(sessions, checkpoint, tmp_path, capsys):

@@ -344,9 +344,20 @@ def _openvino_core() -> Any:
     (Python's, e.g. the SIGCHLD handler of a DataLoader) kills the process with SIGSEGV. One Core,
     kept for the life of the process, never frees its stack.
     """
+    return _openvino().Core()
+
+
+def _openvino() -> Any:
+    """The ``openvino`` module, imported with its usage telemetry off unless the user chose.
+
+    ``import openvino`` sends a usage event to Intel by default; ``auto`` imports it without the
+    user naming OpenVINO, so dmzoo sets ``OPENVINO_TELEMETRY_OPTOUT=1`` first. A value the user
+    set is kept.
+    """
+    os.environ.setdefault("OPENVINO_TELEMETRY_OPTOUT", "1")
     import openvino
 
-    return openvino.Core()
+    return openvino
 
 
 class _OpenVinoEngine:
@@ -357,8 +368,7 @@ class _OpenVinoEngine:
     """
 
     def __init__(self, path: Path, cache: bool = True) -> None:
-        import openvino
-
+        openvino = _openvino()
         core = _openvino_core()
         ir = _derived(path, "openvino", ".xml")
         if cache and ir.is_file():
