@@ -13,14 +13,18 @@ from dmzoo.runtimes import (AUTO_ORDER, CompletionSession, installed_runtimes, q
 EXPORTED = [name for name in ("onnxruntime", "openvino") if name in installed_runtimes()]
 # Batch 1 and 2, sizes that are no multiple of 32 (odd ones too), where a padding path could differ,
 # and an ordinary size, which runs the graph derived for ordinary sizes.
-CASES = [(1, 63, 81), (2, 72, 104), (1, 7, 9), (1, 96, 128)]
+CASES = [(1, 63, 81), (2, 72, 104), (1, 7, 9), (1, 96, 128), (2, 96, 128)]
 
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
-    """A DM-LRN B0 checkpoint that median-aligns, with its export cached once for the module."""
+    """A DM-LRN B0 checkpoint that median-aligns, with its export cached once for the module.
+
+    Its weights are channels-last, as the fast training path saves them (an export traced from
+    them once fixed the batch of some resizes at 1).
+    """
     torch.manual_seed(0)
-    module = DepthCompletionSystem(model="dm_lrn_b0", align_median=True).eval()
+    module = DepthCompletionSystem(model="dm_lrn_b0", align_median=True, channels_last=True).eval()
     path = tmp_path_factory.mktemp("run") / "run.ckpt"
     torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams),
                 "pytorch-lightning_version": "2.6.0"}, path)

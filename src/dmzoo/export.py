@@ -12,6 +12,7 @@ only: the ONNX file has static shapes (batch 1, the example's H x W), and a warn
 """
 from __future__ import annotations
 
+import copy
 import os
 import warnings
 from pathlib import Path
@@ -148,7 +149,11 @@ def export_onnx(model: Exportable, path: str | os.PathLike, example_size: tuple[
         dynamic = not _fixed_size(model, example_size, "ONNX")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    rgb, depth = _example_inputs(*example_size)
+    # Traced from batch 2 and standard-layout weights: from batch 1 or channels-last weights (a
+    # checkpoint trained on dmzoo's fast path) the exporter fixes the batch of some resize sizes
+    # at 1, and the graph then fails on larger batches.
+    model = copy.deepcopy(model).to(memory_format=torch.contiguous_format)
+    rgb, depth = _example_inputs(*example_size, batch=2 if dynamic else 1)
     shapes = None
     if dynamic:
         # DYNAMIC rather than named Dims: the exporter then derives the size relations itself
