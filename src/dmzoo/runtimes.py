@@ -6,7 +6,7 @@ model on one runtime for frame-by-frame use; ``dmzoo.complete(..., runtime=...)`
 ``dmzoo predict --runtime`` use it.
 
 ``auto`` (the default) runs the exported graph under the first installed runtime of
-:data:`AUTO_ORDER` (the fastest on a CPU, as ``benchmarks/inference.py`` measures it) when the
+:data:`AUTO_ORDER` (the fastest frame by frame on a CPU, as ``benchmarks/inference.py`` measures it) when the
 model comes from a checkpoint file on the CPU, and PyTorch otherwise: on a GPU, for an in-memory
 network (which has no file to cache its export beside), and for networks whose graph does not
 serve every input size (:class:`~dmzoo.models.hub.ForeignDepthNet`: PromptDA exports at one
@@ -43,7 +43,7 @@ __all__ = ["AUTO_ORDER", "RUNTIMES", "CompletionSession", "cached_onnx", "instal
 Runtime = Literal["auto", "torch", "onnxruntime", "openvino"]
 RUNTIMES: tuple[str, ...] = ("torch", "onnxruntime", "openvino")
 #: ``auto``'s preference on a CPU, fastest first (``benchmarks/inference.py``; see docs/design.md).
-AUTO_ORDER: tuple[str, ...] = ("openvino", "onnxruntime", "torch")
+AUTO_ORDER: tuple[str, ...] = ("onnxruntime", "openvino", "torch")
 #: The pip extra that installs each exported runtime.
 EXTRAS = {"onnxruntime": "onnx", "openvino": "openvino"}
 #: The environment variable that replaces ``auto`` as the default runtime.
