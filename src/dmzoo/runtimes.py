@@ -1,7 +1,7 @@
 """Inference runtimes: PyTorch, or the exported ONNX graph under ONNX Runtime or OpenVINO.
 
 All runtimes compute the same function (within 1e-4 relative of PyTorch fp32; the tests check
-each installed one at odd sizes and at batch 1). :class:`CompletionSession` holds one loaded
+each installed one at odd sizes and at batch 1 and 2). :class:`CompletionSession` holds one loaded
 model on one runtime for frame-by-frame use; ``dmzoo.complete(..., runtime=...)`` and
 ``dmzoo predict --runtime`` use it.
 
