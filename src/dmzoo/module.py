@@ -25,6 +25,16 @@ from dmzoo.ops import align_median_log_depth
 
 #: ``DepthCompletionSystem(optimizer=...)``: the optimiser classes by name.
 OPTIMIZERS: dict[str, type[torch.optim.Optimizer]] = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW}
+#: ``DepthCompletionSystem(lr_schedule=...)``: the learning-rate schedules by name, each with its
+#: defaults (``lr_schedule_kwargs`` overrides them). ``plateau`` halves the rate when validation
+#: RMSE has not improved for 5 epochs (Van Gansbeke et al.'s schedule); ``step`` halves it every
+#: 5 epochs (MSG-CHN's). Both step once per epoch.
+LR_SCHEDULES: dict[str, tuple[type, dict[str, Any]]] = {
+    "plateau": (torch.optim.lr_scheduler.ReduceLROnPlateau, {"mode": "min", "factor": 0.5, "patience": 5}),
+    "step": (torch.optim.lr_scheduler.StepLR, {"step_size": 5, "gamma": 0.5}),
+}
+#: The validation metric ``lr_schedule="plateau"`` follows.
+PLATEAU_MONITOR = "val/rmse"
 
 
 class ModelName(str):
@@ -145,6 +155,10 @@ class DepthCompletionSystem(L.LightningModule):
             ``"adamw"`` (decoupled weight decay, Loshchilov and Hutter: each step also shrinks the
             weights by ``lr * weight_decay``; PromptDA's authors fine-tune with it). The two are
             the same at ``weight_decay`` 0.
+        lr_schedule: ``None`` (a constant rate, the paper's), or a schedule of :data:`LR_SCHEDULES`
+            (``"plateau"`` on validation RMSE, ``"step"``), stepped once per epoch; without
+            validation batches ``"plateau"`` keeps the rate.
+        lr_schedule_kwargs: arguments of the schedule, over its defaults (e.g. ``{"patience": 3}``).
         eval_fp32: compute validation, test and prediction in float32 even when the trainer
             trains under mixed precision (``bf16-mixed``, ``16-mixed``), so that a checkpoint
             prints the same numbers whichever precision, and so whichever machine, evaluates it
@@ -160,11 +174,16 @@ class DepthCompletionSystem(L.LightningModule):
                  metrics: str | None = None, channels_last: bool = False,
                  compile_model: bool | Mapping[str, Any] = False,
                  init_weights: str | None = None, loss_reduction: Literal["image", "pixels"] = "image",
-                 optimizer: Literal["adam", "adamw"] = "adam", eval_fp32: bool = True) -> None:
+                 optimizer: Literal["adam", "adamw"] = "adam", eval_fp32: bool = True,
+                 lr_schedule: Literal["plateau", "step"] | None = None,
+                 lr_schedule_kwargs: Mapping[str, Any] | None = None) -> None:
         super().__init__()
         if optimizer not in OPTIMIZERS:
             raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {sorted(OPTIMIZERS)} "
                              "(the paper uses 'adam')")
+        if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"unknown lr_schedule {lr_schedule!r}; choose one of {sorted(LR_SCHEDULES)}, "
+                             "or null for a constant rate (the paper's)")
         if not lr > 0 or not all(0.0 <= beta < 1.0 for beta in betas) or not weight_decay >= 0:
             raise ValueError(f"{OPTIMIZERS[optimizer].__name__} needs lr > 0, betas in [0, 1) and weight_decay >= 0, "
                              f"got lr={lr}, betas={tuple(betas)}, weight_decay={weight_decay}; the paper uses lr 1e-4")
@@ -237,35 +256,79 @@ class DepthCompletionSystem(L.LightningModule):
         clips = bool(trainer.gradient_clip_val)
         return not (clips and isinstance(trainer.precision_plugin, MixedPrecision))
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
+    def configure_optimizers(self) -> torch.optim.Optimizer | dict[str, Any]:
+        """Adam (or AdamW) over the model's parameter groups, and the loss's own parameters (a
+        training-only network of an official loss) at the base rate; with ``lr_schedule``, its
+        scheduler, stepped per epoch."""
         groups = [{"params": group["params"], "lr": self.hparams.lr * group["lr_scale"]}
                   for group in self.model.parameter_groups()]
-        fused = self.fused_step_allowed() and fused_adam_supported(self.model.parameters())
+        loss_parameters = list(self.loss.parameters())
+        if loss_parameters:
+            groups.append({"params": loss_parameters, "lr": self.hparams.lr})
+        fused = self.fused_step_allowed() and fused_adam_supported(self.parameters())
         optimizer = OPTIMIZERS[self.hparams.optimizer](
             groups, lr=self.hparams.lr, betas=tuple(self.hparams.betas),
             weight_decay=self.hparams.weight_decay, fused=fused or None)
         keep_kernel_choice(optimizer)
-        return optimizer
+        schedule = self.hparams.get("lr_schedule")
+        if schedule is None:
+            return optimizer
+        scheduler_class, defaults = LR_SCHEDULES[schedule]
+        scheduler = scheduler_class(optimizer, **{**defaults, **dict(self.hparams.get("lr_schedule_kwargs") or {})})
+        config: dict[str, Any] = {"scheduler": scheduler, "interval": "epoch"}
+        if schedule == "plateau":
+            config.update(monitor=PLATEAU_MONITOR, strict=False)
+        return {"optimizer": optimizer, "lr_scheduler": config}
+
+    def on_train_epoch_start(self) -> None:
+        """Tell an official loss whose weights follow the epoch (MSG-CHN's) which epoch this is."""
+        for term in self.loss.losses.values():
+            if hasattr(term, "set_epoch"):
+                term.set_epoch(self.current_epoch)
 
     # ---------------------------------------------------------------------------- forward
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor,
-                mask: torch.Tensor | None = None) -> torch.Tensor:
+                mask: torch.Tensor | None = None, **extra: torch.Tensor) -> torch.Tensor:
         """Log depth (N x 1 x H x W) from RGB in [0, 1] and sensor depth in metres."""
-        return self.net(rgb, depth, mask)
+        return self.net(rgb, depth, mask, **extra)
 
-    def infer(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    def extra_inputs(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+        """The keyword inputs of the model found in ``batch`` (Huang et al.'s normals and boundaries)."""
+        return {name: batch[name] for name in getattr(self.model, "extra_inputs", ()) if name in batch}
+
+    def infer(self, rgb: torch.Tensor, depth: torch.Tensor, **extra: torch.Tensor) -> torch.Tensor:
         """Log depth as used for evaluation and prediction (median-aligned if configured; in
         float32 with ``eval_fp32``, whatever autocast the trainer runs)."""
-        with torch.autocast(rgb.device.type, enabled=False) if self.hparams.eval_fp32 else nullcontext():
-            log_depth = self.net(rgb, depth)
+        return self._evaluation_forward({"rgb": rgb, "depth": depth, **extra}, outputs=False)[0]
+
+    def _forward(self, batch: Mapping[str, Any], outputs: bool
+                 ) -> tuple[torch.Tensor, Mapping[str, torch.Tensor] | None]:
+        """``(log prediction, official outputs or None)``; with ``outputs`` (an official loss of a
+        comparison model, which trains on every official output) through ``model.outputs``."""
+        extra = self.extra_inputs(batch)
+        if not outputs:
+            return self.net(batch["rgb"], batch["depth"], **extra), None
+        if not hasattr(self.model, "outputs"):
+            raise ValueError(f"the loss {self.hparams.loss!r} trains on a comparison model's official outputs, "
+                             f"which {self.hparams.model!r} does not have; pick a loss on log depth "
+                             "(dmzoo.losses.list_losses())")
+        official = self.model.outputs(batch["rgb"], batch["depth"], **extra)
+        return self.model.log_depth(official), official
+
+    def _evaluation_forward(self, batch: Mapping[str, Any], outputs: bool
+                            ) -> tuple[torch.Tensor, Mapping[str, torch.Tensor] | None]:
+        """:meth:`_forward` in float32 with ``eval_fp32``, median-aligned if configured."""
+        device = batch["rgb"].device.type
+        with torch.autocast(device, enabled=False) if self.hparams.eval_fp32 else nullcontext():
+            log_depth, official = self._forward(batch, outputs)
         if self.hparams.align_median:
-            log_depth = align_median_log_depth(log_depth, depth)
-        return log_depth
+            log_depth = align_median_log_depth(log_depth, batch["depth"])
+        return log_depth, official
 
     # -------------------------------------------------------------------------- the loops
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
-        log_pred = self.net(batch["rgb"], batch["depth"])
-        total, terms = self.loss(log_pred, batch["gt"])
+        log_pred, official = self._forward(batch, self.loss.takes_outputs)
+        total, terms = self.loss(log_pred, batch["gt"], outputs=official)
         size = batch["rgb"].shape[0]
         self.log("train/loss", total, prog_bar=True, batch_size=size)
         if len(terms) > 1:
@@ -274,8 +337,8 @@ class DepthCompletionSystem(L.LightningModule):
         return total
 
     def _evaluate(self, batch: dict[str, Any], stage: str, metrics) -> dict[str, torch.Tensor]:
-        log_pred = self.infer(batch["rgb"], batch["depth"])
-        total, _ = self.loss(log_pred, batch["gt"])
+        log_pred, official = self._evaluation_forward(batch, self.loss.takes_outputs)
+        total, _ = self.loss(log_pred, batch["gt"], outputs=official)
         self.log(f"{stage}/loss", total, batch_size=batch["rgb"].shape[0], sync_dist=True)
         metrics.update(log_pred.float().exp(), batch["gt"])
         return {"log_depth": log_pred.detach()}
@@ -304,7 +367,7 @@ class DepthCompletionSystem(L.LightningModule):
 
         Raises ``ValueError`` naming the frames when a prediction is not finite (corrupt weights).
         """
-        depth = self.infer(batch["rgb"], batch["depth"]).exp()
+        depth = self._evaluation_forward(batch, outputs=False)[0].exp()
         finite = torch.isfinite(depth).flatten(1).all(dim=1)
         if not finite.all():
             names = batch.get("name") or list(range(len(finite)))

@@ -7,7 +7,7 @@ any (or weighted by each image's valid pixels: ``build_loss(spec, reduction="pix
 ``pairwise_log_l2``, ``berhu``.
 """
 
-from .base import DepthLoss, LossInputs, prepare_inputs, reduce_over_images
+from .base import DepthLoss, LossInputs, OutputsLoss, prepare_inputs, reduce_over_images
 from .composite import ScaleInvariantLossWarning, WeightedLoss, build_loss
 from .pairwise import PairwiseLogL1Loss, PairwiseLogL2Loss
 from .pointwise import BerHuLoss, L1Loss, L2Loss, LogL1Loss, LogL2Loss
@@ -22,6 +22,7 @@ __all__ = [
     "LogL1Loss",
     "LogL2Loss",
     "LossInputs",
+    "OutputsLoss",
     "PairwiseLogL1Loss",
     "PairwiseLogL2Loss",
     "ScaleInvariantLossWarning",

@@ -27,7 +27,7 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
-__all__ = ["DepthLoss", "LossInputs", "REDUCTIONS", "Reduction", "check_reduction", "prepare_inputs",
+__all__ = ["DepthLoss", "LossInputs", "OutputsLoss", "REDUCTIONS", "Reduction", "check_reduction", "prepare_inputs",
            "reduce_over_images"]
 
 Reduction = Literal["image", "pixels"]
@@ -149,3 +149,19 @@ class DepthLoss(nn.Module):
 
     def extra_repr(self) -> str:
         return f"scale_invariant={self.scale_invariant}, reduction={self.reduction!r}"
+
+
+class OutputsLoss(nn.Module):
+    """Base class of an official loss of a comparison model: it trains on every official output.
+
+    ``forward(outputs, gt, mask=None) -> scalar``, with ``outputs`` what
+    :meth:`~dmzoo.models.comparison.ComparisonNet.outputs` returns (official name -> N x C x H x W,
+    metres) and ``gt`` in metres (0 = missing). It reduces as its official code does, whatever
+    ``build_loss(reduction=...)`` says. A loss whose weights change with the epoch (MSG-CHN's)
+    defines ``set_epoch(epoch)`` (0-based), which :class:`~dmzoo.module.DepthCompletionSystem`
+    calls at the start of every training epoch; a loss with parameters of its own (Huang et al.'s
+    boundary network) trains them with the model's optimiser.
+    """
+
+    takes_outputs: bool = True
+    scale_invariant: bool = False

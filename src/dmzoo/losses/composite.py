@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 from torch import Tensor, nn
 
-from .base import DepthLoss, Reduction, check_reduction
+from .base import DepthLoss, OutputsLoss, Reduction, check_reduction
 from .registry import get_loss, registered_name
 
 __all__ = ["WeightedLoss", "build_loss", "ScaleInvariantLossWarning"]
@@ -72,6 +72,8 @@ class WeightedLoss(nn.Module):
                 f"WeightedLoss: at least one weight must be > 0, got {self.weights}."
             )
         self.losses = nn.ModuleDict(losses)
+        #: Whether a term needs the model's official outputs (:class:`~dmzoo.losses.base.OutputsLoss`).
+        self.takes_outputs = any(getattr(loss, "takes_outputs", False) for loss in losses.values())
         active = [name for name, weight in self.weights.items() if weight > 0]
         self.scale_invariant = all(
             getattr(self.losses[name], "scale_invariant", False) for name in active
@@ -88,13 +90,26 @@ class WeightedLoss(nn.Module):
             )
 
     def forward(
-        self, log_pred: Tensor, gt: Tensor, mask: Tensor | None = None
+        self, log_pred: Tensor, gt: Tensor, mask: Tensor | None = None,
+        outputs: Mapping[str, Tensor] | None = None,
     ) -> tuple[Tensor, dict[str, Tensor]]:
-        """Return ``(total, terms)``: the weighted sum and each unweighted term (detached)."""
+        """Return ``(total, terms)``: the weighted sum and each unweighted term (detached).
+
+        ``outputs`` (a comparison model's official outputs, metres) feed the terms that take them.
+        """
         weighted: list[Tensor] = []
         terms: dict[str, Tensor] = {}
         for name, loss in self.losses.items():
-            value = loss(log_pred, gt, mask)
+            if getattr(loss, "takes_outputs", False):
+                if outputs is None:
+                    raise ValueError(
+                        f"Loss term {name!r} ({type(loss).__name__}) trains on a comparison model's "
+                        f"official outputs, but none were given; use it with the model it belongs to "
+                        f"(e.g. van_gansbeke2019 with gansbeke_mse), or pick a loss on log depth."
+                    )
+                value = loss(outputs, gt, mask)
+            else:
+                value = loss(log_pred, gt, mask)
             if not isinstance(value, Tensor) or value.ndim != 0:
                 raise ValueError(
                     f"Loss term {name!r} ({type(loss).__name__}) must return a scalar tensor, "
@@ -135,7 +150,8 @@ def build_loss(spec: LossSpec, reduction: Reduction | None = None) -> WeightedLo
 
     ``reduction`` (``"image"`` or ``"pixels"``, see :func:`~dmzoo.losses.base.reduce_over_images`)
     is set on every :class:`~dmzoo.losses.base.DepthLoss` term; None leaves each term's own.
-    A term of another class reduces as it likes, so ``"pixels"`` is refused for it.
+    An :class:`~dmzoo.losses.base.OutputsLoss` term keeps its official reduction. A term of
+    another class reduces as it likes, so ``"pixels"`` is refused for it.
     """
     loss = _build_loss(spec)
     if reduction is not None:
@@ -143,6 +159,8 @@ def build_loss(spec: LossSpec, reduction: Reduction | None = None) -> WeightedLo
         for name, term in loss.losses.items():
             if isinstance(term, DepthLoss):
                 term.reduction = reduction
+            elif isinstance(term, OutputsLoss):
+                continue
             elif reduction != "image":
                 raise ValueError(f"Loss term {name!r} ({type(term).__name__}) is not a dmzoo DepthLoss, so "
                                  f"reduction={reduction!r} cannot be applied to it; subclass "

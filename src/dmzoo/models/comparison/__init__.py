@@ -1,0 +1,4 @@
+"""The paper's comparison models, each the exact function of its official code (see ``base.py``)."""
+from dmzoo.models.comparison.base import DEFAULT_MIN_DEPTH, ComparisonNet, straight_through_clamp
+
+__all__ = ["DEFAULT_MIN_DEPTH", "ComparisonNet", "straight_through_clamp"]
