@@ -10,8 +10,9 @@ its official code (checked against outputs of that code, ``tests/test_comparison
 - :meth:`~ComparisonNet.outputs` returns every official output in metres, under the official
   names, as the official code returns them (confidences, multi-scale predictions, guidance
   maps): what the official losses train on.
-- ``forward`` returns the log of the main output, clamped below at ``min_depth`` metres: random
-  or early weights can predict depth at or below 0 m, whose log does not exist. The clamp passes
+- ``forward`` returns the log of the main output, clamped below at ``min_depth`` metres (and,
+  where ``max_depth`` is set, above at it, as the KITTI test code of Van Gansbeke et al. clamps
+  at 85 m): random or early weights can predict depth at or below 0 m, whose log does not exist. The clamp passes
   the gradient straight through (the gradient of ``log(max(d, min_depth))`` is taken as if the
   clamp were not there, scaled by ``1 / max(d, min_depth)``), so that a log-space loss still
   pushes a prediction below the clamp upwards instead of leaving it without gradient.
@@ -33,9 +34,9 @@ __all__ = ["DEFAULT_MIN_DEPTH", "ComparisonNet", "straight_through_clamp"]
 DEFAULT_MIN_DEPTH = 1e-3
 
 
-def straight_through_clamp(depth: Tensor, min_depth: float) -> Tensor:
-    """``depth`` clamped below at ``min_depth``, with the gradient of the identity."""
-    return depth + (depth.clamp_min(min_depth) - depth).detach()
+def straight_through_clamp(depth: Tensor, min_depth: float, max_depth: float | None = None) -> Tensor:
+    """``depth`` clamped to ``[min_depth, max_depth]``, with the gradient of the identity."""
+    return depth + (depth.clamp(min_depth, max_depth) - depth).detach()
 
 
 class ComparisonNet(ForeignDepthNet):
@@ -47,6 +48,7 @@ class ComparisonNet(ForeignDepthNet):
 
     Args:
         min_depth: metres; the main output is clamped below at it before its log.
+        max_depth: metres; where set, the main output is clamped above at it too (None: no cap).
     """
 
     #: The paper, as the model table cites it.
@@ -63,11 +65,15 @@ class ComparisonNet(ForeignDepthNet):
     #: N x C x H x W; a DataModule that provides them puts them in the batch under these names.
     extra_inputs: tuple[str, ...] = ()
 
-    def __init__(self, min_depth: float = DEFAULT_MIN_DEPTH) -> None:
+    def __init__(self, min_depth: float = DEFAULT_MIN_DEPTH, max_depth: float | None = None) -> None:
         super().__init__()
         if not min_depth > 0:
             raise ValueError(f"min_depth must be > 0 metres (the log of the clamped output), got {min_depth}")
+        if max_depth is not None and not max_depth > min_depth:
+            raise ValueError(f"max_depth must exceed min_depth ({min_depth} m), got {max_depth}; "
+                             "None leaves the output uncapped")
         self.min_depth = float(min_depth)
+        self.max_depth = None if max_depth is None else float(max_depth)
 
     def normalize(self, rgb: Tensor, depth: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
         """RGB stays in [0, 1] and depth in metres (0 where the mask is not set): the official
@@ -111,8 +117,8 @@ class ComparisonNet(ForeignDepthNet):
         return {name: value[..., :height, :width] for name, value in out.items()}
 
     def log_depth(self, outputs: Mapping[str, Tensor]) -> Tensor:
-        """Log of the main output (metres), clamped below at ``min_depth`` (straight-through gradient)."""
-        return straight_through_clamp(outputs[self.main_output], self.min_depth).log()
+        """Log of the main output (metres), clamped to ``[min_depth, max_depth]`` (straight-through gradient)."""
+        return straight_through_clamp(outputs[self.main_output], self.min_depth, self.max_depth).log()
 
     def forward(self, rgb: Tensor, depth: Tensor, mask: Tensor | None = None,
                 **extra: Tensor | None) -> Tensor:
