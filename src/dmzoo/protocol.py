@@ -106,27 +106,40 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
     else:
         precision_value = str(precision)
     init = "model.init_args."
-    start, start_short = _describe_start(_argument(model, "pretrained"), model)
+    name = str(_argument(model, "model"))
+    comparison = _comparison_class(name)
+    loss = _describe_loss(_argument(model, "loss"))
+    official = comparison is not None and _argument(model, "loss") == comparison.official_loss
+    training_source = f"{comparison.official_code}, its training (the paper: \"their official implementations\")" \
+        if official else None
+    start, start_short = _describe_start(_argument(model, "pretrained"), model, comparison)
     bn, bn_short = _describe_schedule(_callback(config, "BatchNormSchedule"))
     augmentation = _describe_augment(_argument(data, "augment"))
     input_value, input_short = _describe_input(data)
-    loss = _describe_loss(_argument(model, "loss"))
     total = batch * accumulate
-    name = str(_argument(model, "model"))
+    schedule, schedule_kwargs = _argument(model, "lr_schedule"), _argument(model, "lr_schedule_kwargs")
+    from dmzoo.module import LR_SCHEDULES
+
+    schedule_value = "constant" if schedule is None else \
+        f"{LR_SCHEDULES[schedule][0].__name__} {dict(LR_SCHEDULES[schedule][1], **dict(schedule_kwargs or {}))}, per epoch"
+    output_value, output_short, output_source = _describe_output(comparison, _argument(model, "model_kwargs") or {})
     return [
         Setting("data", f"{dataset}, {size}", "paper, Experimental setup, Datasets", "data.init_args.root",
                 f"{dataset} {size}"),
         Setting("model", name, "paper, Table 1 and Appendix B", init + "model", name),
         Setting("batch", f"{batch}" + (f" x {accumulate} accumulated = {total}" if accumulate > 1 else ""),
-                "authors' configs/*.yaml (train.batch_size: 32); the paper gives none" if total == 32 else
-                "dmzoo's choice (the authors' configs use 32; the paper gives none)",
+                training_source or ("authors' configs/*.yaml (train.batch_size: 32); the paper gives none" if total == 32
+                                    else "dmzoo's choice (the authors' configs use 32; the paper gives none)"),
                 "data.init_args.batch_size, trainer.accumulate_grad_batches", f"batch {total}"),
-        Setting("optimizer", f"{optimizer}, lr {lr:g}, betas {tuple(betas)}, weight decay {decay:g}", _PAPER,
-                init + "lr", f"{optimizer} {lr:g}"),
-        Setting("epochs", str(trainer.get("max_epochs")), f"{_PAPER} (100; {_AUTHORS_TRAIN} runs 200)",
+        Setting("optimizer", f"{optimizer}, lr {lr:g}, betas {tuple(betas)}, weight decay {decay:g}",
+                training_source or _PAPER, init + "lr", f"{optimizer} {lr:g}"),
+        Setting("lr schedule", schedule_value, training_source or _PAPER, init + "lr_schedule",
+                "constant lr" if schedule is None else f"{schedule} lr"),
+        Setting("epochs", str(trainer.get("max_epochs")),
+                training_source or f"{_PAPER} (100; {_AUTHORS_TRAIN} runs 200)",
                 "trainer.max_epochs", f"{trainer.get('max_epochs')} epochs"),
-        Setting("ImageNet start", start, "authors' utils/model_zoo.py (EfficientNet-PyTorch 1.0 release files)",
-                init + "pretrained", start_short),
+        Setting("ImageNet start", start, "authors' utils/model_zoo.py (EfficientNet-PyTorch 1.0 release files)"
+                if comparison is None else comparison.start_source, init + "pretrained", start_short),
         Setting("batch norm", bn, f"{_PAPER}; the released loop: authors' engine/train.py and engine/val.py",
                 "trainer.callbacks: dmzoo.callbacks.BatchNormSchedule", bn_short),
         Setting("augmentation", augmentation,
@@ -134,11 +147,15 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
                 "data.init_args.augment", "no augmentation" if augmentation == "none" else augmentation),
         Setting("input", input_value, "paper, Approach, Training strategy",
                 "data.init_args.input_mode, data.init_args.emulator", input_short),
-        Setting("loss", loss, "paper, Results, KITTI and Appendix A (Table 6)" if data_class.startswith("Kitti")
-                else "paper, Appendix A (Table 5)", init + "loss", loss),
-        Setting("loss reduction", {"pixels": "mean over every valid pixel of the batch",
-                                    "image": "mean over the images of the batch"}.get(str(reduction), str(reduction)),
-                "authors' metrics/absolute.py (every valid pixel)", init + "loss_reduction", f"{reduction} reduction"),
+        Setting("loss", loss, training_source or ("paper, Results, KITTI and Appendix A (Table 6)"
+                                                  if data_class.startswith("Kitti") else "paper, Appendix A (Table 5)"),
+                init + "loss", loss),
+        Setting("loss reduction", "the official loss's own" if official else
+                {"pixels": "mean over every valid pixel of the batch",
+                 "image": "mean over the images of the batch"}.get(str(reduction), str(reduction)),
+                training_source or "authors' metrics/absolute.py (every valid pixel)", init + "loss_reduction",
+                "official reduction" if official else f"{reduction} reduction"),
+        Setting("output", output_value, output_source, init + "model_kwargs", output_short),
         Setting("scale", "median log depth aligned to the sensor's" if align else "as predicted (no alignment)",
                 "dmzoo's choice for scale-free losses (the paper is silent; the released models use log L1, "
                 "no alignment)", init + "align_median", "median alignment" if align else "no alignment"),
@@ -152,8 +169,33 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
     ]
 
 
-def _describe_start(pretrained: Any, model: Mapping[str, Any]) -> tuple[str, str]:
+def _comparison_class(name: str) -> type | None:
+    """The :class:`~dmzoo.models.comparison.ComparisonNet` class of a model name or tag, else None."""
+    from dmzoo.models.comparison import MODEL_CLASSES
+
+    return MODEL_CLASSES.get(name.partition(".")[0])
+
+
+def _describe_output(comparison: type | None, kwargs: Mapping[str, Any]) -> tuple[str, str, str]:
+    """(value, short phrase, source) of the output setting: log depth, or a comparison model's clamp."""
+    if comparison is None:
+        return "log depth, the network's own output", "log depth out", "paper, Approach"
+    from dmzoo.models.comparison import DEFAULT_MIN_DEPTH
+
+    low, high = kwargs.get("min_depth", DEFAULT_MIN_DEPTH), kwargs.get("max_depth")
+    cap = f"[{low:g}, {high:g}] m" if high is not None else f"[{low:g} m, no cap]"
+    return (f"the official {comparison.main_output!r} output in metres, clamped to {cap}, then its log "
+            "(straight-through gradient); the whole frame, no KITTI crop or depth cap",
+            f"clamp {cap}", "dmzoo's choice: the paper does not say how the KITTI crop, depth cap and output clamp "
+            "were adapted indoors (Van Gansbeke et al.'s KITTI test clamps to [0, 85] m)")
+
+
+def _describe_start(pretrained: Any, model: Mapping[str, Any], comparison: type | None = None) -> tuple[str, str]:
     kwargs = _argument(model, "model_kwargs") or {}
+    if comparison is not None:
+        if isinstance(pretrained, str) and pretrained:
+            return f"{comparison.start_name} from {pretrained}", f"{comparison.start_name} from {pretrained}"
+        return "none: random initialisation", "random start"
     if pretrained is True:
         if (kwargs.get("build") or "authors") == "authors" and "encoder_family" not in kwargs:
             return ("ImageNet: the authors' start, EfficientNet-PyTorch 1.0 release files (pretrained=True)",

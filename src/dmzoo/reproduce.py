@@ -95,6 +95,8 @@ class Experiment:
         overrides: dotted keys to values (see :func:`resolve_config`).
         test_datamodule: builds the DataModule to test on, when it differs (cross-dataset tests).
         callbacks: Trainer callbacks added to the config's.
+        checkpoint: trained weights to test instead of training (set by :func:`run_experiments`
+            from ``--checkpoint``; see :func:`trained_weights`).
     """
 
     name: str
@@ -102,6 +104,7 @@ class Experiment:
     overrides: dict[str, Any] = field(default_factory=dict)
     test_datamodule: Callable[[], L.LightningDataModule] | None = None
     callbacks: list[L.Callback] = field(default_factory=list)
+    checkpoint: str | None = None
 
     @property
     def dirname(self) -> str:
@@ -168,11 +171,13 @@ def recipe_parser(description: str) -> argparse.ArgumentParser:
     parser.add_argument("--protocol", action="store_true",
                         help="print every run's protocol card (each setting, its source and config key) "
                              "and exit without running")
-    parser.add_argument("--checkpoint", default=None,
-                        help="evaluate trained weights instead of training: a pretrained tag "
-                             "('mp3d': the authors' release files, downloaded), a folder holding "
-                             "the authors' release files (dm-lrn_b4.pth, ...) or one checkpoint "
-                             "file (for a recipe of one model)")
+    parser.add_argument("--checkpoint", action="append", default=None, metavar="WEIGHTS | ROW=WEIGHTS",
+                        help="evaluate trained weights instead of training: a pretrained tag ('mp3d': the "
+                             "authors' release files, downloaded; 'kitti': the released KITTI weights of the "
+                             "comparison models), a folder holding the authors' release files (dm-lrn_b4.pth, "
+                             "...) or one checkpoint file (for a recipe of one model); 'ROW=WEIGHTS' gives one "
+                             "row its own (e.g. 'Li et al.=runs/li/last.ckpt'); repeatable. Rows that none of "
+                             "them fits are left out, with a note")
     return parser
 
 
@@ -222,11 +227,11 @@ def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
 def trained_weights(model: str, checkpoint: str) -> dict[str, Any]:
     """``DepthCompletionSystem`` arguments that start ``model`` from ``checkpoint``'s weights.
 
-    ``checkpoint`` is a pretrained tag (``mp3d``), a folder with the authors' release files, or
-    one checkpoint file. Predictions are not median-aligned: the authors' models were trained
-    with a loss that fixes the scale, and their evaluation does not align.
+    ``checkpoint`` is a pretrained tag (``mp3d``, ``kitti``), a folder with the authors' release
+    files, or one checkpoint file. Predictions are not median-aligned: the released models were
+    trained with losses that fix the scale, and their evaluations do not align.
     """
-    from dmzoo.models import PRETRAINED
+    from dmzoo.models import PRETRAINED, list_models
 
     path = Path(checkpoint)
     if path.is_dir():
@@ -238,11 +243,40 @@ def trained_weights(model: str, checkpoint: str) -> dict[str, Any]:
         return dict(model=model, init_weights=str(path / tag.file), pretrained=False, align_median=False)
     if path.is_file():
         return dict(model=model, init_weights=str(path), pretrained=False, align_median=False)
-    if f"{model}.{checkpoint}" not in PRETRAINED:
-        tags = [t.tag for t in PRETRAINED.values() if t.model == model]
+    tags = [name.partition(".")[2] for name in list_models(f"{model}.*", pretrained=True)]
+    if checkpoint not in tags:
         raise ValueError(f"--checkpoint {checkpoint!r} is neither a file, a folder nor a "
                          f"pretrained tag of {model} (its tags: {', '.join(tags) or 'none'})")
     return dict(model=f"{model}.{checkpoint}", pretrained=True, align_median=False)
+
+
+def experiment_model(experiment: Experiment, args: argparse.Namespace) -> str:
+    """The model an experiment's config trains, with the recipe's and the experiment's overrides."""
+    overrides = {**getattr(args, "overrides", {}), **experiment.overrides}
+    return overrides.get("model.init_args.model") or resolve_config(experiment.config)["model"]["init_args"]["model"]
+
+
+def experiment_checkpoint(experiment: Experiment, experiments: Sequence[Experiment],
+                          args: argparse.Namespace) -> str | None:
+    """The ``--checkpoint`` weights of one run: its ``ROW=WEIGHTS`` entry, else the last plain entry
+    where it fits the run's model (a file; a folder or tag of that model), else None."""
+    given = getattr(args, "checkpoint", None) or []
+    given = [given] if isinstance(given, str) else list(given)
+    names = {e.name for e in experiments}
+    rows = {row: weights for row, sep, weights in (v.partition("=") for v in given) if sep and row in names}
+    if experiment.name in rows:
+        return rows[experiment.name]
+    plain = [v for v in given if v.partition("=")[0] not in names]
+    if not plain:
+        return None
+    value, model = plain[-1], experiment_model(experiment, args)
+    from dmzoo.models import PRETRAINED, list_models
+
+    path = Path(value)
+    has_release_file = any(t.model == model and t.tag == "mp3d" for t in PRETRAINED.values())
+    fits = (path.is_file() or (path.is_dir() and has_release_file)
+            or f"{model}.{value}" in list_models(pretrained=True))
+    return value if fits else None
 
 
 def experiment_overrides(experiment: Experiment, run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
@@ -255,10 +289,10 @@ def experiment_overrides(experiment: Experiment, run_dir: Path, args: argparse.N
     monitored = resolve_config(experiment.config, overrides).get("checkpoint", {}).get("monitor")
     overrides.update({"checkpoint.save_top_k": 1, "checkpoint.filename": BEST_CHECKPOINT} if monitored
                      else {"checkpoint.save_top_k": 0})
-    checkpoint, smoke = getattr(args, "checkpoint", None), getattr(args, "smoke", False)
+    checkpoint, smoke = getattr(experiment, "checkpoint", None), getattr(args, "smoke", False)
     if not (checkpoint or smoke and "model.init_args.model" not in overrides):
         return overrides
-    model = overrides.get("model.init_args.model") or resolve_config(experiment.config)["model"]["init_args"]["model"]
+    model = experiment_model(experiment, args)
     if checkpoint:
         overrides.update({f"model.init_args.{k}": v for k, v in trained_weights(model, checkpoint).items()})
     else:
@@ -295,8 +329,8 @@ def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace
               callbacks=[CheckpointOnException(last), *experiment.callbacks])
     (run_dir / "config.yaml").write_text(cli.parser.dump(cli.config, skip_none=False))
     trainer = cli.trainer
-    if getattr(args, "checkpoint", None):
-        print(f"[{experiment.name}] testing trained weights ({args.checkpoint}), no training")
+    if experiment.checkpoint:
+        print(f"[{experiment.name}] testing trained weights ({experiment.checkpoint}), no training")
     else:
         resume = newest_intact_checkpoint(checkpoints)
         if resume:
@@ -309,7 +343,7 @@ def run_experiment(experiment: Experiment, out: Path, args: argparse.Namespace
     metrics = _test(trainer, cli.model, test_data)
     best = None
     best_path = getattr(trainer.checkpoint_callback, "best_model_path", "")
-    if best_path and not getattr(args, "checkpoint", None):
+    if best_path and not experiment.checkpoint:
         best = {**_test(trainer, cli.model, test_data, ckpt_path=best_path),
                 "epoch": float(read_lightning_checkpoint(best_path)["epoch"] + 1)}
         done_best.write_text(json.dumps(best, indent=2, sort_keys=True))
@@ -332,8 +366,20 @@ def experiment_cards(experiments: Sequence[Experiment], out: Path, args: argpars
 def run_experiments(experiments: Sequence[Experiment], out: Path, args: argparse.Namespace) -> RunResults:
     """Run (or skip, or resume) each experiment; return the test metrics of each by name.
 
-    With ``--protocol`` it prints each run's protocol card instead and exits.
+    With ``--checkpoint``, each run tests the weights that fit it (:func:`experiment_checkpoint`)
+    and the runs that none fits are left out with a note. With ``--protocol`` it prints each run's
+    protocol card instead and exits.
     """
+    if getattr(args, "checkpoint", None):
+        for experiment in experiments:
+            experiment.checkpoint = experiment_checkpoint(experiment, experiments, args)
+        fitted = [e for e in experiments if e.checkpoint]
+        if not fitted:  # say why for the first run
+            trained_weights(experiment_model(experiments[0], args), (args.checkpoint or [""])[-1])
+        for left_out in (e for e in experiments if not e.checkpoint):
+            print(f"[{left_out.name}] left out: no --checkpoint fits {experiment_model(left_out, args)} "
+                  f"(give it one with --checkpoint '{left_out.name}=WEIGHTS')")
+        experiments = fitted
     cards = experiment_cards(experiments, out, args)
     if getattr(args, "protocol", False):
         print(format_card(cards))
@@ -390,9 +436,9 @@ def write_table(out: Path, table_key: str, results: Mapping[str, Mapping[str, fl
     records = []
     for name, paper_row, metrics in rows:
         reported = dict(zip(paper["columns"], paper["rows"][paper_row]))
-        ours = [metrics[key] * factor for key, factor in columns.values()]
+        ours = [metrics[key] * factor if key in metrics else None for key, factor in columns.values()]
         theirs = [reported[c] for c in columns]
-        diff = [None if t is None else o - t for o, t in zip(ours, theirs)]
+        diff = [None if t is None or o is None else o - t for o, t in zip(ours, theirs)]
         extra = [metrics.get(key, math.nan) * factor for key, factor in extras.values()]
         records.append([name, paper_row, *ours, *theirs, *diff, *extra])
     with open(out / "results.csv", "w", newline="") as handle:
@@ -410,7 +456,7 @@ def write_table(out: Path, table_key: str, results: Mapping[str, Mapping[str, fl
         lines.append(f"| {r[0]} | " + " | ".join(cells) + " |")
     others = [row for row in paper["rows"] if row not in paper_rows.values()]
     if others:
-        lines += ["", "The paper's other rows, for reference:", "",
+        lines += ["", "Rows quoted from the paper (not run here), for reference:", "",
                   "| method | " + " | ".join(columns) + " |", "|---|" + "---:|" * n]
         for row in others:
             reported = dict(zip(paper["columns"], paper["rows"][row]))

@@ -1,8 +1,11 @@
 """Table 2 of the paper: models trained on Matterport3D, tested on ScanNet (cross-dataset).
 
-The run is the shipped config ``matterport_dm_lrn_b4``, tested on the paper's ScanNet test
-subset: 20 % of the scenes, and from every run of 20 consecutive frames the sharpest (variance
-of the Laplacian) and the largest file.
+The runs are the shipped configs of Table 1: ``matterport_dm_lrn_b4`` and the comparison models
+trained by their official procedures (``matterport_van_gansbeke2019``, ``matterport_msg_chn``),
+tested on the paper's ScanNet test subset: 20 % of the scenes, and from every run of 20
+consecutive frames the sharpest (variance of the Laplacian) and the largest file. Huang et al.'s
+and Zhang et al.'s rows are quoted; ``--checkpoint mp3d`` also tests Huang et al.'s released
+weights.
 
     python -m dmzoo.recipes.scannet_cross --data-root /data/matterport3d --scannet-root /data/scannet
     python -m dmzoo.recipes.scannet_cross            # smoke run on the embedded sample
@@ -14,20 +17,28 @@ import argparse
 from functools import partial
 from pathlib import Path
 
+from dmzoo.recipes.mp3d_table import RELEASED_ONLY
 from dmzoo.reproduce import Experiment, recipe_parser, resolve_budget, resolve_config, run_experiments, write_table
+
+#: Run name (the paper's row) -> its shipped config, trained on Matterport3D.
+RUNS = {"DM-LRN": "matterport_dm_lrn_b4", "Gansbeke et al.": "matterport_van_gansbeke2019",
+        "Li et al.": "matterport_msg_chn"}
 
 
 def experiments(args: argparse.Namespace) -> list[Experiment]:
+    runs = dict(RUNS, **(RELEASED_ONLY if args.checkpoint else {}))
     if args.data_root is None:
-        return [Experiment("DM-LRN", "matterport_dm_lrn_b4")]
+        return [Experiment(name, config) for name, config in runs.items()]
     from dmzoo.data import ScanNetDataModule
 
     overrides = {"data.init_args.root": str(args.data_root)}
-    data = resolve_config("matterport_dm_lrn_b4", {**args.overrides, **overrides})["data"]["init_args"]
-    test = partial(ScanNetDataModule, args.scannet_root, image_size=(256, 320), resize_mode=args.scannet_resize,
-                   batch_size=data.get("eval_batch_size") or data["batch_size"],
-                   num_workers=data["num_workers"])
-    return [Experiment("DM-LRN", "matterport_dm_lrn_b4", overrides, test_datamodule=test)]
+
+    def test_data(config: str) -> partial:
+        data = resolve_config(config, {**args.overrides, **overrides})["data"]["init_args"]
+        return partial(ScanNetDataModule, args.scannet_root, image_size=(256, 320), resize_mode=args.scannet_resize,
+                       batch_size=data.get("eval_batch_size") or data["batch_size"], num_workers=data["num_workers"])
+
+    return [Experiment(name, config, overrides, test_datamodule=test_data(config)) for name, config in runs.items()]
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -45,7 +56,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> str:
     args = parse_args(argv)
     results = run_experiments(experiments(args), args.out, args)
-    table = write_table(args.out, "scannet_test", results, paper_rows={"DM-LRN": "DM-LRN"}, smoke=args.smoke)
+    table = write_table(args.out, "scannet_test", results, paper_rows={n: n for n in results}, smoke=args.smoke)
     print(table)
     return table
 

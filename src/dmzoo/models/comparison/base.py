@@ -61,6 +61,14 @@ class ComparisonNet(ForeignDepthNet):
     multiple: int = 1
     #: The official output used at test (the one ``forward`` returns the log of).
     main_output: str = ""
+    #: The official repository and commit whose function this port computes.
+    official_code: str = ""
+    #: The registered name of the official training loss (a run with it is an "official" run).
+    official_loss: str = ""
+    #: The pretrained start of the official training, if any (e.g. Cityscapes ERFNet weights) and
+    #: where its choice is documented, for the protocol card.
+    start_name: str = "pretrained weights"
+    start_source: str = "the official code starts from random weights"
     #: Keyword inputs the network takes besides RGB and depth (``normals``, ``boundary``), each
     #: N x C x H x W; a DataModule that provides them puts them in the batch under these names.
     extra_inputs: tuple[str, ...] = ()

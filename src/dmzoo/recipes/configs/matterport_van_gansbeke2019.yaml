@@ -1,0 +1,48 @@
+# Paper, Table 1, row "Gansbeke et al.": Van Gansbeke et al. 2019 trained on Matterport3D "with their official
+# implementations" (the paper, Results). The official training of wvangansbeke/Sparse-Depth-Completion (main.py):
+# masked MSE on the fused, local, global and guidance outputs weighted 1 / 0.1 / 0.1 / 0.1,
+# Adam 1e-3, ReduceLROnPlateau (factor 0.5, patience 5) on validation RMSE, batch 7, 60 epochs,
+# horizontal flips.
+# KITTI-specific settings, adapted (the paper does not say how): the whole 256x320 frame (no KITTI
+# crop), no depth cap.
+# Output clamp: the main output is clamped to [min_depth, max_depth] metres before its log (the
+# KITTI test code of Van Gansbeke et al. clamps at 85 m; indoors no cap: max_depth null).
+# The official global branch starts from Cityscapes ERFNet weights; they are a KITTI-time
+# choice that the paper does not report for Matterport3D, so this run starts at random. Pass the
+# official erfnet_pretrained.pth with --model.init_args.pretrained /path/erfnet_pretrained.pth.
+#   dmzoo fit --config matterport_van_gansbeke2019 --data.init_args.root /data/matterport
+seed_everything: 0
+trainer:
+  max_epochs: 60
+  default_root_dir: runs/matterport_van_gansbeke2019
+  callbacks:
+    - class_path: dmzoo.callbacks.ValidationImagePanels
+      init_args: {num_images: 4}
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+checkpoint:
+  monitor: val/rmse
+  mode: min
+  save_last: true
+model:
+  class_path: dmzoo.module.DepthCompletionSystem
+  init_args:
+    model: van_gansbeke2019
+    loss: gansbeke_mse
+    lr: 1.0e-3
+    betas: [0.9, 0.999]
+    weight_decay: 0.0
+    lr_schedule: plateau
+    lr_schedule_kwargs: {mode: min, factor: 0.5, patience: 5}
+    pretrained: false
+    align_median: false
+    model_kwargs: {min_depth: 0.001, max_depth: null}
+data:
+  class_path: dmzoo.data.matterport.MatterportDataModule
+  init_args:
+    root: data/matterport
+    image_size: [256, 320]
+    input_mode: sensor
+    augment: {hflip_p: 0.5, brightness: 0.0, contrast: 0.0, saturation: 0.0}
+    batch_size: 7
+    eval_batch_size: 8
+    num_workers: 8

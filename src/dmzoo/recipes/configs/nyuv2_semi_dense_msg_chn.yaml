@@ -1,0 +1,46 @@
+# Paper, Table 3, row "Li et al.", semi-dense: Li et al. 2020 (MSG-CHN) trained on the raw NYUv2 frames with
+# the semi-dense sampling strategy (Felzenszwalb-emulated sensors made from the raw
+# depth, which is also the target; tested with the real rawDepths as input), by its official training procedure (the paper, Results: "We use the original training
+# procedure for further experiments"). The official training of anglixjtu/msg_chn_wacv20 (workspace/exp_msg_chn):
+# masked MSE on each scale (weights 1/1/1 in epochs 1-5, 0.1/0.1/1 in 6-10, then the
+# full-resolution output alone), Adam 1e-3 with weight decay 2e-4, the rate halved every 5 epochs,
+# batch 16, 50 epochs.
+# Output clamp: the main output is clamped to [min_depth, max_depth] metres before its log (the
+# KITTI test code of Van Gansbeke et al. clamps at 85 m; indoors no cap: max_depth null).
+#   dmzoo fit --config nyuv2_semi_dense_msg_chn --data.init_args.root /data/nyuv2_raw \
+#             --data.init_args.labelled_root /data/nyuv2
+seed_everything: 0
+trainer:
+  max_epochs: 50
+  default_root_dir: runs/nyuv2_semi_dense_msg_chn
+  callbacks:
+    - class_path: dmzoo.callbacks.ValidationImagePanels
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+checkpoint:
+  monitor: val/rmse
+  mode: min
+model:
+  class_path: dmzoo.module.DepthCompletionSystem
+  init_args:
+    model: msg_chn
+    loss: msg_chn_mse
+    lr: 1.0e-3
+    betas: [0.9, 0.999]
+    weight_decay: 2.0e-4
+    lr_schedule: step
+    lr_schedule_kwargs: {step_size: 5, gamma: 0.5}
+    pretrained: false
+    align_median: false
+    model_kwargs: {min_depth: 0.001, max_depth: null}
+data:
+  class_path: dmzoo.data.nyuv2_raw.NYUv2RawDataModule
+  init_args:
+    root: data/nyuv2_raw          # the extracted raw scene folders
+    labelled_root: data/nyuv2     # nyu_depth_v2_labeled.mat + splits.mat: the test split
+    max_time_diff: 0.01
+    val_fraction: 0.05
+    emulator: felzenszwalb
+    augment: false
+    batch_size: 16
+    eval_batch_size: 8
+    num_workers: 8
