@@ -5,8 +5,10 @@
                              --models nearest_fill dm_lrn_b0 prompt_da_vits --out compare
 
 Each model is a registered name (its first pretrained tag is loaded: ``dm_lrn_b0`` is
-``dm_lrn_b0.mp3d``, ``prompt_da_vits`` is ``prompt_da_vits.hf``), a pretrained tag, a dmzoo
-checkpoint file (median-aligned if it was trained so) or ``nearest_fill`` (the classical baseline).
+``dm_lrn_b0.mp3d``, ``prompt_da_vits`` is ``prompt_da_vits.hf``, ``msg_chn`` is ``msg_chn.kitti``),
+a pretrained tag, a dmzoo checkpoint file (median-aligned if it was trained so), ``MODEL=FILE``
+(a release file of another project, e.g. ``van_gansbeke2019=model_best_epoch.pth.tar``, read as
+``create_model(MODEL, checkpoint_path=FILE)``) or ``nearest_fill`` (the classical baseline).
 Every model completes the same frames of the DataModule's test split, batch 1, in eval mode.
 
 Protocol. With ground truth (the sample, Matterport3D, KITTI, a folder with ``gt/``) it is the
@@ -93,14 +95,20 @@ def load_frames(datamodule, max_frames: int | None = None) -> tuple[list[Frame],
 
 
 def resolve_model(spec: str, device: str | torch.device = "cpu") -> Candidate:
-    """A :class:`Candidate` from a model name, pretrained tag, checkpoint file or ``nearest_fill``."""
+    """A :class:`Candidate` from a model name, pretrained tag, checkpoint file, ``MODEL=FILE`` or ``nearest_fill``."""
     import dmzoo
     from dmzoo.baselines import nearest_fill
     from dmzoo.ops import align_median_log_depth
 
     if spec == "nearest_fill":
         return Candidate(spec, lambda rgb, depth: nearest_fill(depth), 0)
-    if Path(spec).is_file():
+    model, separator, release_file = spec.partition("=")
+    if separator and not Path(spec).is_file():
+        if model not in dmzoo.list_models():
+            raise ValueError(f"--models {spec!r}: {model!r} is not a model; models: {', '.join(dmzoo.list_models())}")
+        network = dmzoo.create_model(model, checkpoint_path=release_file).to(device).eval()
+        aligned, label = False, f"{model} ({Path(release_file).name})"
+    elif Path(spec).is_file():
         from dmzoo.inference import load_module
 
         module = load_module(spec, map_location=device)
