@@ -1,14 +1,19 @@
 """Generate the README's model table from the registry (``make model-table``).
 
 Counts parameters of every registered model and, with ``--update README.md``, rewrites the block
-between the ``<!-- model-table -->`` markers; without it, prints the table.
+between the ``<!-- model-table -->`` markers; without it, prints the table. The licence columns
+come from each model class's ``code_licence`` and ``weights_licence`` (a comparison model's code
+is dmzoo's port, under dmzoo's licence, of code under ``code_licence``), the weights' only where
+the model has trained weights (a pretrained tag).
 """
 from __future__ import annotations
+
+from importlib.metadata import metadata
 
 import dmzoo
 import torch
 
-from dmzoo.models import HUB_TAGS, VARIANTS
+from dmzoo.models import DRIVE_TAGS, HUB_TAGS, VARIANTS, ComparisonNet
 from dmzoo.models.prompt_da import VARIANTS as PROMPT_DA_VARIANTS
 from generated_block import block_main
 
@@ -26,28 +31,68 @@ DM_LRN_FAMILY = "DM-LRN (Senushkin et al.)"
 PROMPT_DA_FAMILY = "PromptDA (Lin et al., CVPR 2025)"
 PROMPT_DA_ENCODER = {"vits": "DINOv2 ViT-S/14", "vitl": "DINOv2 ViT-L/14"}
 START, END = "<!-- model-table -->", "<!-- /model-table -->"
+HEADER = ["| name | family | variant | encoder | parameters (M) | authors' code (M) | code licence | "
+          "weights licence | trained weights |",
+          "|---|---|---|---|---:|---:|---|---|---|"]
+
+
+def dmzoo_licence() -> str:
+    """dmzoo's own licence, from its package metadata."""
+    meta = metadata("dmzoo")
+    return meta.get("License-Expression") or meta["License"]
+
+
+def tags_of(name: str) -> list[str]:
+    """``name``'s pretrained tags, each marked with where it downloads from."""
+    where = {**{t: " (hub)" for t in HUB_TAGS}, **{t: " (Drive)" for t in DRIVE_TAGS}}
+    return [f"`{t}`{where.get(t, '')}" for t in dmzoo.list_models(f"{name}.*", pretrained=True)]
+
+
+def licence_columns(name: str, model: torch.nn.Module) -> str:
+    """The code licence, weights licence and trained-weights cells of ``name``'s row."""
+    cls = type(model)
+    code = getattr(cls, "code_licence", "") or dmzoo_licence()
+    if isinstance(model, ComparisonNet):
+        code = f"{dmzoo_licence()} (port of {code} code)"
+    tags = tags_of(name)
+    weights = (getattr(cls, "weights_licence", "") or "—") if tags else "—"
+    return f"{code} | {weights} | {', '.join(tags) or '—'}"
 
 
 def table() -> str:
-    lines = ["| name | family | variant | encoder | parameters (M) | authors' code (M) | trained weights |",
-             "|---|---|---|---|---:|---:|---|"]
+    lines = list(HEADER)
+    listed = set()
     for variant in VARIANTS:
         for b in range(5):
             name = f"{variant}_b{b}"
             model = dmzoo.create_model(name)
             count = sum(p.numel() for p in model.parameters()) / 1e6
             ref = AUTHORS.get(variant)
-            tags = ", ".join(f"`{t}`" for t in dmzoo.list_models(f"{name}.*", pretrained=True))
             lines.append(f"| `{name}` | {DM_LRN_FAMILY} | {DESCRIPTION[variant]} | EfficientNet-B{b} | {count:.3f} | "
-                         f"{f'{ref[b]:.3f}' if ref else '—'} | {tags or '—'} |")
+                         f"{f'{ref[b]:.3f}' if ref else '—'} | {licence_columns(name, model)} |")
+            listed.add(name)
     for variant in PROMPT_DA_VARIANTS:
         name = f"prompt_da_{variant}"
         with torch.device("meta"):  # counts the 340 M parameters of ViT-L without initialising them
-            count = sum(p.numel() for p in dmzoo.create_model(name).parameters()) / 1e6
-        tags = ", ".join(f"`{t}`" for t in sorted(HUB_TAGS) if t.startswith(f"{name}."))
+            model = dmzoo.create_model(name)
+        count = sum(p.numel() for p in model.parameters()) / 1e6
         lines.append(f"| `{name}` | {PROMPT_DA_FAMILY} | RGB + LiDAR depth prompt, DPT decoder with prompt "
-                     f"fusion | {PROMPT_DA_ENCODER[variant]} | {count:.3f} | — | {tags} (hub) |")
+                     f"fusion | {PROMPT_DA_ENCODER[variant]} | {count:.3f} | — | {licence_columns(name, model)} |")
+        listed.add(name)
+    for name in dmzoo.list_models():  # every other model (the comparison models), from its class attributes
+        if name not in listed:
+            lines.append(row(name))
     return "\n".join(lines)
+
+
+def row(name: str) -> str:
+    """The table row of a registered model: family and paper from its class attributes."""
+    model = dmzoo.create_model(name)
+    cls = type(model)
+    count = sum(p.numel() for p in model.parameters()) / 1e6
+    family = getattr(cls, "family", "") or cls.__name__
+    return (f"| `{name}` | {family} | {getattr(cls, 'paper', '') or '—'} | — | {count:.3f} | — | "
+            f"{licence_columns(name, model)} |")
 
 
 def main() -> None:

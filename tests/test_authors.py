@@ -17,7 +17,7 @@ import torch
 
 import dmzoo
 from dmzoo.checkpoint_io import CheckpointError
-from dmzoo.models import PRETRAINED
+from dmzoo.models import DRIVE_TAGS, PRETRAINED
 from dmzoo.models.authors import authors_key, convert_authors_state_dict
 
 REFERENCE = Path(__file__).parent / "data" / "authors_reference"
@@ -122,7 +122,7 @@ def test_a_crafted_checkpoint_never_runs_code(tmp_path):
 
 def test_thirteen_pretrained_tags():
     tags = dmzoo.list_models(pretrained=True)
-    assert len(PRETRAINED) == 13 and set(tags) == set(PRETRAINED) | set(dmzoo.models.HUB_TAGS)
+    assert len(PRETRAINED) == 13 and set(tags) == set(PRETRAINED) | set(dmzoo.models.HUB_TAGS) | set(DRIVE_TAGS)
     assert "dm_lrn_b4.mp3d" in tags and "dm_lrn_b4.mp3d_berhu" in tags
     assert "lrn_b4.mp3d_berhu" in tags and "lrn_mask_b4.mp3d" in tags
     assert dmzoo.list_models("dm_lrn_*", pretrained=True) == [

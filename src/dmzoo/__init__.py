@@ -23,6 +23,7 @@ _LAZY = {
     "predict_folder": "dmzoo.inference",
     "create_model": "dmzoo.models",
     "list_models": "dmzoo.models",
+    "pretrained_info": "dmzoo.models",
     "register_model": "dmzoo.models",
     "DepthCompletionSystem": "dmzoo.module",
     "DepthCompletionModule": "dmzoo.module",  # deprecated: DepthCompletionSystem

@@ -29,6 +29,10 @@ class CheckpointError(ValueError):
     """A checkpoint file that cannot be used; the message names the file and the fix."""
 
 
+class UnsafeCheckpointError(CheckpointError):
+    """A file that only a full unpickle could read (it names a class, e.g. a pickled ``nn.Module``)."""
+
+
 def read_checkpoint(path: str | Path, what: str = "checkpoint") -> Any:
     """Load ``path`` with ``torch.load(weights_only=True)`` onto the CPU.
 
@@ -38,8 +42,9 @@ def read_checkpoint(path: str | Path, what: str = "checkpoint") -> Any:
             ``"encoder weights"``, ...).
 
     Raises:
-        CheckpointError: the path is missing, a directory, empty, truncated, not a torch file,
-            or holds objects other than tensors and plain containers.
+        CheckpointError: the path is missing, a directory, empty, truncated, or not a torch
+            file; :class:`UnsafeCheckpointError` (a subclass) where it holds objects other than
+            tensors and plain containers.
     """
     path = Path(path)
     if not path.exists():
@@ -58,7 +63,7 @@ def read_checkpoint(path: str | Path, what: str = "checkpoint") -> Any:
             raise CheckpointError(f"{what} {str(path)!r} is not a torch file (it could not be "
                                   f"unpickled); pass a file written by torch.save or by a "
                                   f"Lightning Trainer") from error
-        raise CheckpointError(
+        raise UnsafeCheckpointError(
             f"{what} {str(path)!r} was not loaded: it refers to {unsafe.group(1)}, which is not a "
             f"tensor or plain container, and dmzoo reads checkpoints weights-only so that no file "
             f"can run code. If you trust the file, load it with torch.load(weights_only=False) "

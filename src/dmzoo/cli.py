@@ -33,6 +33,7 @@ Other subcommands::
                   [--quantize int8 --calibrate <folder with rgb/ depth/>]
     dmzoo convert dm-lrn_b4.pth dm_lrn_b4.ckpt          # an authors' release file -> checkpoint
     dmzoo configs list                                  # the shipped configs
+    dmzoo models [--pretrained] [PATTERN]               # the models, or the trained weights with their licences
     dmzoo configs copy matterport_dm_lrn_b4 my.yaml     # a shipped config, to edit
     dmzoo recipe mp3d_table [--data-root ...]           # a paper recipe (see dmzoo.recipes)
     dmzoo predict --model dm_lrn_b4.mp3d | --checkpoint run.ckpt --input <folder with rgb/ depth/> --output <folder>
@@ -68,7 +69,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.data.io import require_dir
 from dmzoo.data.registry import datamodule_class_paths
-from dmzoo.models import list_models
+from dmzoo.models import list_models, pretrained_info
 from dmzoo.module import DepthCompletionSystem
 from dmzoo.plugins import SafeCheckpointIO
 from dmzoo.precision import default_precision
@@ -96,6 +97,7 @@ COMMANDS: dict[str, dict[str, str]] = {
         "export": "write a model as ONNX or TorchScript: --model TAG | --checkpoint CKPT",
         "convert": "turn an authors' release file into a dmzoo checkpoint: dmzoo convert dm-lrn_b4.pth out.ckpt",
         "configs": "list the shipped configs (dmzoo configs list), or copy one to edit (configs copy NAME FILE)",
+        "models": "list the models, or with --pretrained the trained weights (TAG) with their licences",
     },
 }
 HELP_WIDTH = 100
@@ -344,7 +346,8 @@ def print_help(file: TextIO | None = None) -> None:
             lines += textwrap.wrap(text, HELP_WIDTH, initial_indent=f"  {name}".ljust(width),
                                    subsequent_indent=" " * (width + 2))
     tags = ", ".join(list_models(pretrained=True))
-    lines += ["", "trained weights by name (TAG, downloaded once into the torch hub cache):",
+    lines += ["", "trained weights by name (TAG, downloaded once into the torch hub cache; licences: dmzoo models "
+              "--pretrained):",
               *textwrap.wrap(tags, HELP_WIDTH, initial_indent="  ", subsequent_indent="  "),
               "", "first steps:", "  dmzoo predict --model dm_lrn_b4.mp3d --input my_frames --output completed",
               "  dmzoo verify-data folder my_frames"]
@@ -489,6 +492,27 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     return 1 if report.missing or report.failed else 0
 
 
+# ------------------------------------------------------------------------ models
+def models_main(argv: Sequence[str]) -> int:
+    """``dmzoo models [--pretrained] [PATTERN]``: the registered models, or the pretrained tags with
+    the licence of their weights, what they were trained on and where they download from."""
+    parser = argparse.ArgumentParser(prog="dmzoo models", description="The models of the zoo and their trained "
+                                     "weights.")
+    parser.add_argument("pattern", nargs="?", default="*", help="shell-style pattern of the names (e.g. 'dm_lrn_*')")
+    parser.add_argument("--pretrained", action="store_true",
+                        help="list the trained weights (TAG) instead, each with its licence and source")
+    args = parser.parse_args(list(argv))
+    if not args.pretrained:
+        print("\n".join(list_models(args.pattern)))
+        return 0
+    licences = list_models(args.pattern, pretrained=True, licences=True)
+    width = max(map(len, licences), default=0) + 2
+    for name, licence in licences.items():
+        info = pretrained_info(name)
+        print(f"{name:<{width}}licence: {licence}; trained on {info.trained_on}; {info.url}")
+    return 0
+
+
 # ------------------------------------------------------------------------ configs and recipes
 def configs_main(argv: Sequence[str]) -> int:
     """``dmzoo configs list | copy NAME DEST``: the shipped configs; returns the exit status."""
@@ -546,6 +570,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return export_main(args[1:])
     if args and args[0] == "configs":
         return configs_main(args[1:])
+    if args[0] == "models":
+        return models_main(args[1:])
     if args and args[0] == "recipe":
         return recipe_main(args[1:])
     if args and args[0] == "convert":

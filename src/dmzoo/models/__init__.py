@@ -9,15 +9,15 @@ from dmzoo.models.encoder import (AUTHORS_TAPS, ENCODER_CHANNELS, ENCODER_STRIDE
                                   EfficientNetEncoder, InputStem)
 from dmzoo.models.lrn import CRP, FUSE, LRNDecoder, LRNHead
 from dmzoo.models.modulation import SPADE, DecoderModulation, MaskEncoder, MaskProjection, SPADEBlock
-from dmzoo.models.pretrained import PRETRAINED, PretrainedTag
-from dmzoo.models.registry import create_model, list_models, register_model
+from dmzoo.models.pretrained import DRIVE_TAGS, PRETRAINED, DriveTag, PretrainedTag
+from dmzoo.models.registry import create_model, list_models, pretrained_info, register_model
 from dmzoo.models.weights import ModelWeights, load_weights, read_model_weights
 
-__all__ = ["AUTHORS_TAPS", "BUILDS", "CRP", "ComparisonNet", "DMLRN", "ENCODER_CHANNELS", "ENCODER_STRIDES", "FUSE",
-           "ForeignDepthNet", "HUB_TAGS", "HubTag", "PRETRAINED", "PromptDA", "register_hub_tag", "SPADE", "VARIANTS", "InputStem", "ModelWeights", "PretrainedTag",
+__all__ = ["AUTHORS_TAPS", "BUILDS", "CRP", "ComparisonNet", "DMLRN", "DRIVE_TAGS", "DriveTag", "ENCODER_CHANNELS",
+           "ENCODER_STRIDES", "FUSE", "ForeignDepthNet", "HUB_TAGS", "HubTag", "PRETRAINED", "PromptDA", "register_hub_tag", "SPADE", "VARIANTS", "InputStem", "ModelWeights", "PretrainedTag",
            "DecoderModulation", "DepthCompletionNet", "DepthHead", "EfficientNetEncoder",
            "LRNDecoder", "LRNHead", "MaskEncoder", "MaskProjection", "SPADEBlock", "create_model",
-           "list_models", "load_weights", "read_model_weights", "register_model"]
+           "list_models", "load_weights", "pretrained_info", "read_model_weights", "register_model"]
 
 
 # The old name, still importable with a DeprecationWarning.

@@ -71,6 +71,11 @@ class DMLRN(DepthCompletionNet):
         **normalization: ``rgb_mean``, ``rgb_std``, ``depth_mean``, ``depth_std`` (see base).
     """
 
+    #: The code is dmzoo's own (its licence); the model table shows it.
+    code_licence = "MIT"
+    #: The authors' released weights (saic-vul/saic_depth_completion, MPL-2.0): :data:`PRETRAINED`'s licence.
+    weights_licence = "MPL-2.0"
+
     def __init__(self, variant: str = "dm_lrn", backbone: int = 0, build: str = "authors",
                  pretrained: bool | str | Path = False, decoder_width: int = 256,
                  negative_slope: float = 0.2, mask_offset: float = 1.0,

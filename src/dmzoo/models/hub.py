@@ -68,6 +68,10 @@ class ForeignDepthNet(DepthCompletionNet):
     family: str = ""
     #: The pip extra that installs the network's library (``pip install 'dmzoo[<extra>]'``).
     extra: str = ""
+    #: Licence of the code that computes the network, as the model table shows it.
+    code_licence: str = ""
+    #: Licence of its published weights, as the model table shows it (each tag states its own).
+    weights_licence: str = ""
 
     def normalize(self, rgb, depth, mask):
         """ImageNet-normalise RGB; keep depth in metres where the mask is set, 0 elsewhere."""

@@ -105,6 +105,10 @@ class PromptDA(ForeignDepthNet):
 
     family = "PromptDA"
     extra = "promptda"
+    #: The network is transformers' code (Apache-2.0), behind dmzoo's wrapper (MIT).
+    code_licence = "Apache-2.0 (transformers), MIT (wrapper)"
+    #: The PromptDA authors' hub checkpoints (:data:`~dmzoo.models.hub.HUB_TAGS`).
+    weights_licence = "Apache-2.0"
     fixed_export_size = ("its patch grid is the input size rounded by Python's round, which a dynamic ONNX "
                          "export cannot translate and a TorchScript trace cannot record")
 
