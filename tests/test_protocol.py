@@ -54,7 +54,7 @@ def test_protocol_line_shares_common_settings_and_lists_the_rest_per_run():
              "LRN": protocol_card(resolve_config("matterport_lrn_b4"))}
     line = protocol_line(cards)
     first, second = line.splitlines()
-    assert first.startswith("protocol: Matterport3D 256x320, batch 32, Adam 0.0001, 100 epochs, authors' ImageNet "
+    assert first.startswith("protocol: Matterport3D 256x320, batch 32, Adam 0.0001, constant lr, 100 epochs, authors' ImageNet "
                             "start, network in eval mode after the first epoch (authors), no augmentation")
     assert "dm_lrn_b4" not in first and second == "per run, model: DM-LRN: dm_lrn_b4; LRN: lrn_b4"
     table = format_card(cards)
