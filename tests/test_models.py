@@ -18,7 +18,8 @@ NAMES = [f"{v}_b{b}" for v in ("lrn", "lrn_mask", "dm_lrn") for b in range(5)]
 
 def test_registry_lists_the_paper_models_and_the_lite_ones():
     lite = [f"dm_lrn_lite_b{b}" for b in range(5)]
-    assert dmzoo.list_models() == sorted(NAMES + lite + ["prompt_da_vits", "prompt_da_vitl"])
+    comparison = ["van_gansbeke2019"]  # the paper's comparison models (dmzoo.models.comparison)
+    assert dmzoo.list_models() == sorted(NAMES + lite + ["prompt_da_vits", "prompt_da_vitl"] + comparison)
     assert dmzoo.list_models("dm_lrn_b*") == [f"dm_lrn_b{b}" for b in range(5)]
     assert dmzoo.list_models("dm_lrn_lite_*") == lite
 

@@ -4,7 +4,8 @@ Every loss takes ``(log_pred, gt, mask=None)``: the model's natural-log depth (B
 ground truth in metres (valid where > 0 and finite) and an optional extra validity mask, and
 returns a scalar, averaged per image over its valid pixels and then over the images that have
 any (or weighted by each image's valid pixels: ``build_loss(spec, reduction="pixels")``). Registered names: ``l1``, ``l2``, ``log_l1``, ``log_l2``, ``pairwise_log_l1``,
-``pairwise_log_l2``, ``berhu``.
+``pairwise_log_l2``, ``berhu``, and
+``gansbeke_mse`` (Van Gansbeke et al.'s official loss, on ``van_gansbeke2019``'s official outputs).
 """
 
 from .base import DepthLoss, LossInputs, OutputsLoss, prepare_inputs, reduce_over_images
@@ -12,6 +13,7 @@ from .composite import ScaleInvariantLossWarning, WeightedLoss, build_loss
 from .pairwise import PairwiseLogL1Loss, PairwiseLogL2Loss
 from .pointwise import BerHuLoss, L1Loss, L2Loss, LogL1Loss, LogL2Loss
 from .registry import get_loss, list_losses, register_loss, registered_name
+from .van_gansbeke import GansbekeMSELoss
 from dmzoo.ops import align_median_log_depth
 
 __all__ = [
