@@ -18,7 +18,7 @@ NAMES = [f"{v}_b{b}" for v in ("lrn", "lrn_mask", "dm_lrn") for b in range(5)]
 
 def test_registry_lists_the_paper_models_and_the_lite_ones():
     lite = [f"dm_lrn_lite_b{b}" for b in range(5)]
-    assert dmzoo.list_models() == sorted(NAMES + lite + ["prompt_da_vits", "prompt_da_vitl"])
+    assert dmzoo.list_models() == sorted(NAMES + lite + ["prompt_da_vits", "prompt_da_vitl", "huang2019"])
     assert dmzoo.list_models("dm_lrn_b*") == [f"dm_lrn_b{b}" for b in range(5)]
     assert dmzoo.list_models("dm_lrn_lite_*") == lite
 

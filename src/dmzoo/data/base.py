@@ -77,6 +77,9 @@ class RawSample:
 
     ``rgb`` (H, W, 3) uint8; ``sensor`` and ``gt`` (H, W) float32 metres with 0 = missing, or
     None when the dataset has no such map; ``key`` identifies the frame for caches (its file).
+    ``extra``: further maps a model takes as keyword inputs (C, H, W) float32 by batch key
+    (Huang et al.'s ``normals`` and ``boundary``); they are cropped with the frame but not
+    augmented, so a source that gives them refuses augmentation.
     """
 
     name: str
@@ -84,6 +87,7 @@ class RawSample:
     sensor: np.ndarray | None
     gt: np.ndarray | None
     key: Hashable
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -377,7 +381,7 @@ class DepthCompletionDataset(Dataset):
         index, raw = self._load_or_skip(index)
         rng = self._training_rng() if self.train else seeded_rng(self.seed, index)
         depth, target = self._input_and_target(raw, rng, index)
-        rgb = raw.rgb
+        rgb, extra = raw.rgb, raw.extra
         if self.crop is not None:
             try:
                 row, col = crop_origin(rgb.shape[:2], self.crop, self.crop_anchor,
@@ -386,12 +390,15 @@ class DepthCompletionDataset(Dataset):
                 raise DataError(f"{raw.key}: {error}; lower the crop size") from error
             rows, cols = slice(row, row + self.crop[0]), slice(col, col + self.crop[1])
             rgb, depth, target = rgb[rows, cols], depth[rows, cols], target[rows, cols]
+            extra = {key: value[:, rows, cols] for key, value in extra.items()}
         if self.augmentation is not None:
             rgb, depth, target = self.augmentation(np.ascontiguousarray(rgb), np.ascontiguousarray(depth),
                                                    np.ascontiguousarray(target))
         return {"rgb": rgb_to_tensor(rgb),
                 "depth": torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None],
                 "gt": torch.from_numpy(np.ascontiguousarray(target, dtype=np.float32))[None],
+                **{key: torch.from_numpy(np.ascontiguousarray(value, dtype=np.float32))
+                   for key, value in extra.items()},
                 "name": raw.name}
 
 

@@ -8,6 +8,17 @@ Huang et al. 2019 (the resized release, 256x320)::
     <house>/undistorted_depth_images/resize_<uuid>_d<c>_<y>.png   raw sensor depth
     <house>/render_depth/resize_<uuid>_d<c>_<y>_mesh_depth.png    rendered ground truth
 
+With ``guidance=True`` (Huang et al.'s network, ``huang2019``) each frame also reads the
+normals and occlusion boundary that Zhang & Funkhouser's networks estimated, as the release
+stores them beside the depth (8-bit RGB PNGs)::
+
+    <house>/estimate_normal/resize_<uuid>_d<c>_<y>_normal_est.png
+    <house>/estimate_boundary/resize_<uuid>_d<c>_<y>_bound_est.png
+
+into the batch as ``normals`` (3 x H x W) and ``boundary`` (1 x H x W), normalised as the
+official loader does (:func:`~dmzoo.models.comparison.huang.normals_from_png`,
+:func:`~dmzoo.models.comparison.huang.boundary_from_png`).
+
 Zhang's original layout (full-resolution frames, resized here to ``image_size``)::
 
     <house>/undistorted_color_images/<uuid>_i<c>_<y>.jpg
@@ -30,9 +41,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from dmzoo.data.augment import AugmentationConfig
-from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split
-from dmzoo.data.io import DataError, read_depth_png, require_file
+from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, RawSample, Split
+from dmzoo.data.io import DataError, read_depth_png, read_rgb, require_file, resize_rgb
 from dmzoo.data.registry import register_datamodule
+from dmzoo.models.comparison.huang import boundary_from_png, normals_from_png
 
 MATTERPORT_DEPTH_SCALE = 4000.0
 """Stored PNG value of one metre (0.25 mm units)."""
@@ -92,6 +104,10 @@ class MatterportDataModule(DepthDataModule):
             65535 as 16.38 m like every other value, as the authors' reader does, so the
             published numbers count such pixels. 65535 drops them from input and ground truth.
         augment: training augmentation; off by default, as in the paper and the authors' runs.
+        guidance: also read Huang et al.'s normals and boundary estimates into the batch (see
+            the module docstring); needs Huang's layout, and no augmentation (flips would have
+            to mirror the normals). Maps of another size than ``image_size`` are resized by area
+            averaging, like the colour.
         **kwargs: the shared options of :class:`~dmzoo.data.base.DepthDataModule`.
     """
 
@@ -102,8 +118,16 @@ class MatterportDataModule(DepthDataModule):
                  train_list: str | os.PathLike | None = None, val_list: str | os.PathLike | None = None,
                  test_list: str | os.PathLike | None = None, image_size: tuple[int, int] = (256, 320),
                  input_mode: str = "sensor", invalid_value: int | None = None,
-                 augment: bool | AugmentationConfig | Mapping[str, Any] = False, **kwargs: Any) -> None:
+                 augment: bool | AugmentationConfig | Mapping[str, Any] = False, guidance: bool = False,
+                 **kwargs: Any) -> None:
         super().__init__(root, input_mode=input_mode, augment=augment, **kwargs)
+        self.guidance = bool(guidance)
+        if self.guidance and layout == "zhang":
+            raise ValueError("guidance=True reads the normals and boundaries of Huang et al.'s release, which "
+                             "Zhang's layout does not have; use layout='huang' (or 'auto'), or guidance=False")
+        if self.guidance and self.augmentation is not None:
+            raise ValueError("guidance=True cannot be augmented: a flip would have to mirror the normals; "
+                             "pass augment=False (the paper trains without augmentation)")
         self.invalid_value = None if invalid_value is None else int(invalid_value)
         if layout not in ("auto", "huang", "zhang"):
             raise ValueError(f"layout must be 'auto', 'huang' or 'zhang', got {layout!r}")
@@ -158,17 +182,49 @@ class MatterportDataModule(DepthDataModule):
                 rgb=house_dir / "undistorted_color_images" / f"{prefix}{frame.uuid}_i{frame.camera}_{frame.yaw}.jpg",
                 sensor=house_dir / "undistorted_depth_images" / f"{prefix}{stem}.png",
                 gt=house_dir / gt_dir / f"{prefix}{stem}_mesh_depth.png", exact=layout == "huang")
+            if self.guidance and layout != "huang":
+                problems.append(Problem(os.fspath(paths.gt), "guidance=True needs Huang et al.'s layout "
+                                        "(render_depth/, estimate_normal/, estimate_boundary/); this frame is "
+                                        "in Zhang's; pass guidance=False"))
+                continue
+            if self.guidance:
+                paths = GuidedFrame(**vars(paths),
+                                    normals=house_dir / "estimate_normal" / f"{prefix}{stem}_normal_est.png",
+                                    boundary=house_dir / "estimate_boundary" / f"{prefix}{stem}_bound_est.png")
             missing = _missing(paths)
             problems.extend(missing)
             if not missing:
                 found.append(paths)
         # /4000 PNGs (65535 kept unless invalid_value says otherwise) resized to the working size;
         # Huang's layout stores every map at one size.
-        source = PairedFileSource(found, has_gt=True, depth_scale=MATTERPORT_DEPTH_SCALE,
-                                  gt_scale=MATTERPORT_DEPTH_SCALE,
-                                  read_depth=partial(read_depth_png, invalid_value=self.invalid_value),
-                                  image_size=self.image_size, gt_beside="rgb")
+        source_class = GuidedFileSource if self.guidance else PairedFileSource
+        source = source_class(found, has_gt=True, depth_scale=MATTERPORT_DEPTH_SCALE,
+                              gt_scale=MATTERPORT_DEPTH_SCALE,
+                              read_depth=partial(read_depth_png, invalid_value=self.invalid_value),
+                              image_size=self.image_size, gt_beside="rgb")
         return Discovery(source, problems)
+
+
+@dataclass(frozen=True)
+class GuidedFrame(PairedFrame):
+    """A frame of Huang et al.'s release with its normals and boundary estimate PNGs."""
+
+    normals: Path | None = None
+    boundary: Path | None = None
+
+
+class GuidedFileSource(PairedFileSource):
+    """:class:`PairedFileSource` that also reads each frame's normals and boundary estimates
+    into ``RawSample.extra`` (``normals`` 3 x H x W, ``boundary`` 1 x H x W, normalised), each
+    resized to the working size as the official loader resizes every map."""
+
+    def load(self, index: int) -> RawSample:
+        raw = super().load(index)
+        frame = self.frames[index]
+        for key, path, convert in (("normals", frame.normals, normals_from_png),
+                                   ("boundary", frame.boundary, boundary_from_png)):
+            raw.extra[key] = convert(self._to_grid(read_rgb(path), raw.rgb.shape[:2], resize_rgb)).numpy()
+        return raw
 
 
 def _missing(paths: PairedFrame) -> list[Problem]:
@@ -179,4 +235,9 @@ def _missing(paths: PairedFrame) -> list[Problem]:
         problems.append(Problem(os.fspath(paths.sensor), f"sensor depth is missing for colour image {paths.rgb}"))
     if not paths.gt.is_file():
         problems.append(Problem(os.fspath(paths.gt), f"ground-truth depth is missing for colour image {paths.rgb}"))
+    if isinstance(paths, GuidedFrame):
+        for what, path in (("normals", paths.normals), ("boundary", paths.boundary)):
+            if not path.is_file():
+                problems.append(Problem(os.fspath(path), f"{what} estimate (Huang et al.'s release) is missing for "
+                                        f"colour image {paths.rgb}; add the file, or pass guidance=False"))
     return problems

@@ -4,11 +4,12 @@ Every loss takes ``(log_pred, gt, mask=None)``: the model's natural-log depth (B
 ground truth in metres (valid where > 0 and finite) and an optional extra validity mask, and
 returns a scalar, averaged per image over its valid pixels and then over the images that have
 any (or weighted by each image's valid pixels: ``build_loss(spec, reduction="pixels")``). Registered names: ``l1``, ``l2``, ``log_l1``, ``log_l2``, ``pairwise_log_l1``,
-``pairwise_log_l2``, ``berhu``.
+``pairwise_log_l2``, ``berhu``, ``huang_boundary_consistency`` (Huang et al. 2019's official loss).
 """
 
 from .base import DepthLoss, LossInputs, OutputsLoss, prepare_inputs, reduce_over_images
 from .composite import ScaleInvariantLossWarning, WeightedLoss, build_loss
+from .huang import HuangBoundaryConsistencyLoss  # registers huang_boundary_consistency
 from .pairwise import PairwiseLogL1Loss, PairwiseLogL2Loss
 from .pointwise import BerHuLoss, L1Loss, L2Loss, LogL1Loss, LogL2Loss
 from .registry import get_loss, list_losses, register_loss, registered_name
