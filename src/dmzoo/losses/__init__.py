@@ -11,6 +11,7 @@ outputs: ``gansbeke_mse`` (``van_gansbeke2019``), ``msg_chn_mse`` (``msg_chn``) 
 
 from .base import DepthLoss, LossInputs, OutputsLoss, prepare_inputs, reduce_over_images
 from .composite import ScaleInvariantLossWarning, WeightedLoss, build_loss
+from .huang import HuangBoundaryConsistencyLoss  # registers huang_boundary_consistency
 from .msg_chn import MSGCHNLoss
 from .pairwise import PairwiseLogL1Loss, PairwiseLogL2Loss
 from .pointwise import BerHuLoss, L1Loss, L2Loss, LogL1Loss, LogL2Loss
