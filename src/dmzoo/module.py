@@ -28,10 +28,14 @@ OPTIMIZERS: dict[str, type[torch.optim.Optimizer]] = {"adam": torch.optim.Adam, 
 #: ``DepthCompletionSystem(lr_schedule=...)``: the learning-rate schedules by name, each with its
 #: defaults (``lr_schedule_kwargs`` overrides them). ``plateau`` halves the rate when validation
 #: RMSE has not improved for 5 epochs (Van Gansbeke et al.'s schedule); ``step`` halves it every
-#: 5 epochs (MSG-CHN's). Both step once per epoch.
+#: 5 epochs; ``multistep`` multiplies it by ``gamma`` after each epoch of ``milestones`` (MSG-CHN's
+#: official trainer steps its StepLR at the start of each epoch, so its rate halves after epochs
+#: 4, 9, 14, ...: the MSG-CHN configs give those milestones). All step once per epoch, at its end.
 LR_SCHEDULES: dict[str, tuple[type, dict[str, Any]]] = {
     "plateau": (torch.optim.lr_scheduler.ReduceLROnPlateau, {"mode": "min", "factor": 0.5, "patience": 5}),
     "step": (torch.optim.lr_scheduler.StepLR, {"step_size": 5, "gamma": 0.5}),
+    "multistep": (torch.optim.lr_scheduler.MultiStepLR, {"milestones": [4, 9, 14, 19, 24, 29, 34, 39, 44, 49],
+                                                         "gamma": 0.5}),
 }
 #: The validation metric ``lr_schedule="plateau"`` follows.
 PLATEAU_MONITOR = "val/rmse"
@@ -156,7 +160,7 @@ class DepthCompletionSystem(L.LightningModule):
             weights by ``lr * weight_decay``; PromptDA's authors fine-tune with it). The two are
             the same at ``weight_decay`` 0.
         lr_schedule: ``None`` (a constant rate, the paper's), or a schedule of :data:`LR_SCHEDULES`
-            (``"plateau"`` on validation RMSE, ``"step"``), stepped once per epoch; without
+            (``"plateau"`` on validation RMSE, ``"step"``, ``"multistep"``), stepped once per epoch; without
             validation batches ``"plateau"`` keeps the rate.
         lr_schedule_kwargs: arguments of the schedule, over its defaults (e.g. ``{"patience": 3}``).
         eval_fp32: compute validation, test and prediction in float32 even when the trainer
@@ -175,7 +179,7 @@ class DepthCompletionSystem(L.LightningModule):
                  compile_model: bool | Mapping[str, Any] = False,
                  init_weights: str | None = None, loss_reduction: Literal["image", "pixels"] = "image",
                  optimizer: Literal["adam", "adamw"] = "adam", eval_fp32: bool = True,
-                 lr_schedule: Literal["plateau", "step"] | None = None,
+                 lr_schedule: Literal["plateau", "step", "multistep"] | None = None,
                  lr_schedule_kwargs: Mapping[str, Any] | None = None) -> None:
         super().__init__()
         if optimizer not in OPTIMIZERS:

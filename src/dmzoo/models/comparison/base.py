@@ -117,10 +117,11 @@ class ComparisonNet(ForeignDepthNet):
         height, width = rgb.shape[-2:]
         pad = (0, -width % self.multiple, 0, -height % self.multiple)
         extra = {k: v.to(rgb.dtype) for k, v in extra.items() if v is not None}
-        if any(pad):
-            rgb = F.pad(rgb, pad, mode="replicate")
-            depth, mask = F.pad(depth, pad), F.pad(mask, pad)
-            extra = {k: F.pad(v, pad, mode="replicate") for k, v in extra.items()}
+        # Padded unconditionally (by 0 pixels where the size fits): a traced or exported graph then
+        # keeps the padding, and serves sizes that need it even when the example size did not.
+        rgb = F.pad(rgb, pad, mode="replicate")
+        depth, mask = F.pad(depth, pad), F.pad(mask, pad)
+        extra = {k: F.pad(v, pad, mode="replicate") for k, v in extra.items()}
         out = self.official(rgb, depth, mask, **extra)
         return {name: value[..., :height, :width] for name, value in out.items()}
 

@@ -148,7 +148,8 @@ class MSGCHN(ComparisonNet):
     """MSG-CHN (Li et al., WACV 2020), 32 channels with encoder skips: official outputs in metres.
 
     Args:
-        min_depth: metres; ``forward`` clamps ``output_d11`` below at it before its log.
+        min_depth, max_depth: metres; ``forward`` clamps ``output_d11`` to [min_depth, max_depth] before its log
+            (max_depth None: no cap).
     """
 
     family = "MSG-CHN"
@@ -157,12 +158,14 @@ class MSGCHN(ComparisonNet):
     weights_licence = "unstated (the repository's code is Apache-2.0)"
     multiple = 16
     main_output = "output_d11"
+    official_code = "anglixjtu/msg_chn_wacv20 @ 6910894 (workspace/exp_msg_chn)"
+    official_loss = "msg_chn_mse"
     #: Every resize is by a fixed factor (2 x 2 and 4 x 4 pooling, x2 and x4 upsampling), which a
     #: trace records at any size: an example of any size traces.
     min_trace_side = 1
 
-    def __init__(self, min_depth: float = DEFAULT_MIN_DEPTH) -> None:
-        super().__init__(min_depth)
+    def __init__(self, min_depth: float = DEFAULT_MIN_DEPTH, max_depth: float | None = None) -> None:
+        super().__init__(min_depth, max_depth)
         self.rgb_encoder = ImageEncoder()
         self.depth_encoder1, self.depth_decoder1 = DepthEncoder(1), DepthDecoder()
         self.depth_encoder2, self.depth_decoder2 = DepthEncoder(2), DepthDecoder()

@@ -3,7 +3,8 @@
 # rawDepths), by its official training procedure (the paper, Results: "We use the original training
 # procedure for further experiments"). The official training of anglixjtu/msg_chn_wacv20 (workspace/exp_msg_chn):
 # masked MSE on each scale (weights 1/1/1 in epochs 1-5, 0.1/0.1/1 in 6-10, then the
-# full-resolution output alone), Adam 1e-3 with weight decay 2e-4, the rate halved every 5 epochs,
+# full-resolution output alone), Adam 1e-3 with weight decay 2e-4, the rate halved every 5 epochs (its StepLR steps at the start
+# of each epoch: halved after epochs 4, 9, 14, ...),
 # batch 16, 50 epochs.
 # Output clamp: the main output is clamped to [min_depth, max_depth] metres before its log (the
 # KITTI test code of Van Gansbeke et al. clamps at 85 m; indoors no cap: max_depth null).
@@ -27,8 +28,8 @@ model:
     lr: 1.0e-3
     betas: [0.9, 0.999]
     weight_decay: 2.0e-4
-    lr_schedule: step
-    lr_schedule_kwargs: {step_size: 5, gamma: 0.5}
+    lr_schedule: multistep
+    lr_schedule_kwargs: {milestones: [4, 9, 14, 19, 24, 29, 34, 39, 44, 49], gamma: 0.5}
     pretrained: false
     align_median: false
     model_kwargs: {min_depth: 0.001, max_depth: null}
