@@ -10,6 +10,7 @@ import torch
 from comparison_weights import rule_state_dict
 
 import dmzoo
+from dmzoo.export import export_torchscript
 from dmzoo.losses import MSGCHNLoss, build_loss, get_loss
 from dmzoo.models.comparison.msg_chn import MSGCHN
 
@@ -92,7 +93,8 @@ def test_the_loss_counts_pixels_over_the_batch_and_ignores_missing_ground_truth(
     assert float(value.detach()) == pytest.approx((1.0 + 0.0 + 4.0) / 3)  # one mean over the 3 valid pixels
     value.backward()
     assert torch.equal(prediction.grad, torch.tensor([[[[-2 / 3, 0.0]]], [[[0.0, -4 / 3]]]]))
-    assert float(loss({"output_d11": prediction}, gt, mask=torch.zeros_like(gt, dtype=torch.bool))) == 0.0
+    nothing_valid = torch.zeros_like(gt, dtype=torch.bool)
+    assert float(loss({"output_d11": prediction.detach()}, gt, mask=nothing_valid)) == 0.0
 
 
 def test_gradients_reach_every_parameter_through_forward_and_the_official_loss(rgbd):
@@ -104,6 +106,15 @@ def test_gradients_reach_every_parameter_through_forward_and_the_official_loss(r
     net.zero_grad(set_to_none=True)
     build_loss("msg_chn_mse")(net(rgb, depth), depth, outputs=net.outputs(rgb, depth))[0].backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.parameters())
+
+
+def test_a_torchscript_trace_from_a_small_padded_example_serves_other_sizes(model, tmp_path):
+    # min_trace_side is 1: every resize is by a fixed factor. The example needs padding on both
+    # sides, so that the trace records the padding (ComparisonNet pads only where needed).
+    path = export_torchscript(model, tmp_path / "msg_chn.pt", example_size=(17, 17), output="log_depth")
+    rgb, depth, _ = fixture_inputs("61x83")
+    with torch.no_grad():
+        torch.testing.assert_close(torch.jit.load(str(path))(rgb, depth), model(rgb, depth), rtol=1e-5, atol=1e-5)
 
 
 def test_class_facts_and_registration():
