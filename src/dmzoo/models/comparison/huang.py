@@ -157,23 +157,26 @@ class HuangNet(ComparisonNet):
         missing_guidance: what the network receives when ``normals`` or ``boundary`` is not
             given: ``"zeros"`` (the normalised value 0, i.e. PNG values 90 and 127.5: an
             adaptation of the paper's input, warned once) or ``"error"`` (refuse).
-        min_depth: metres; the output is clamped below at it before its log (``forward``).
+        min_depth, max_depth: metres; the output is clamped to [min_depth, max_depth] before its
+            log (``forward``; max_depth None: no cap).
     """
 
     family = "Huang et al. 2019"
     paper = ("Huang, Wu, Liu and Hsu, Indoor Depth Completion with Boundary Consistency and "
              "Self-Attention, ICCV Workshops (RLQ) 2019")
     code_licence = "MIT"
-    weights_licence = "MIT (the repository's licence; the weights carry no separate licence)"
+    weights_licence = "unstated (the repository's code is MIT)"
     multiple = 4
     main_output = "depth"
+    official_code = "patrickwu2/Depth-Completion @ 5461d45"
+    official_loss = "huang_boundary_consistency"
     extra_inputs = ("normals", "boundary")
     #: Channels of each keyword input.
     extra_channels = {"normals": 3, "boundary": 1}
 
     def __init__(self, missing_guidance: Literal["zeros", "error"] = "zeros",
-                 min_depth: float = DEFAULT_MIN_DEPTH) -> None:
-        super().__init__(min_depth=min_depth)
+                 min_depth: float = DEFAULT_MIN_DEPTH, max_depth: float | None = None) -> None:
+        super().__init__(min_depth=min_depth, max_depth=max_depth)
         if missing_guidance not in MISSING_GUIDANCE:
             raise ValueError(f"missing_guidance must be one of {MISSING_GUIDANCE}, got {missing_guidance!r}")
         self.missing_guidance = missing_guidance
