@@ -91,8 +91,9 @@ def row(name: str) -> str:
     cls = type(model)
     count = sum(p.numel() for p in model.parameters()) / 1e6
     family = getattr(cls, "family", "") or cls.__name__
-    return (f"| `{name}` | {family} | {getattr(cls, 'paper', '') or '—'} | — | {count:.3f} | — | "
-            f"{licence_columns(name, model)} |")
+    official = getattr(cls, "official_parameters", 0)
+    return (f"| `{name}` | {family} ({getattr(cls, 'paper', '') or '—'}) | {getattr(cls, 'summary', '') or '—'} | — | "
+            f"{count:.3f} | {f'{official / 1e6:.3f}' if official else '—'} | {licence_columns(name, model)} |")
 
 
 def main() -> None:

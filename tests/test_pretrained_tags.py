@@ -219,7 +219,7 @@ def test_list_models_gives_each_weights_licence():
     licences = dmzoo.list_models(pretrained=True, licences=True)
     assert list(licences) == dmzoo.list_models(pretrained=True)
     assert licences["dm_lrn_b4.mp3d"] == "MPL-2.0" and licences["prompt_da_vitl.hf"] == "Apache-2.0"
-    assert licences["van_gansbeke2019.kitti"] == "CC BY-NC 4.0"
+    assert licences["van_gansbeke2019.kitti"] == "CC BY-NC 4.0 (non-commercial)"
     assert licences["msg_chn.kitti"] == "unstated (the repository's code is Apache-2.0)"
     assert licences["huang2019.mp3d"] == "unstated (the repository's code is MIT)"
     assert dmzoo.list_models("lrn_b4.*", pretrained=True, licences=True) == {
@@ -251,7 +251,7 @@ def test_dmzoo_models_prints_names_or_tags_with_licences(capsys):
     assert main(["models", "--pretrained", "*.kitti"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines] == ["msg_chn.kitti", "van_gansbeke2019.kitti"]
-    assert "licence: CC BY-NC 4.0; trained on KITTI depth completion" in lines[1]
+    assert "licence: CC BY-NC 4.0 (non-commercial); trained on KITTI depth completion" in lines[1]
     assert lines[1].endswith("https://drive.google.com/drive/folders/1U7dvH4sC85KRVuV19fRpaMzJjE-m3D9x")
 
 

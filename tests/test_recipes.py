@@ -30,7 +30,8 @@ def load(name):
     return module
 
 
-def check_table(out: Path, table_key: str, run_rows: list[str]):
+def check_table(out: Path, table_key: str, run_rows: list[str], missing: dict[str, list[str]] | None = None):
+    """``missing``: run -> the paper's columns it has no figure for (printed as ``--``)."""
     text = (out / "results.md").read_text()
     assert SMOKE_HEADER in text
     paper = PAPER[table_key]
@@ -49,6 +50,9 @@ def check_table(out: Path, table_key: str, run_rows: list[str]):
         for column in extras:
             assert math.isfinite(float(record[f"{column} (dmzoo)"])), (record["run"], column)
         for column in paper["columns"]:
+            if column in (missing or {}).get(record["run"], []):
+                assert record[f"{column} (dmzoo)"] == "--", (record["run"], column)
+                continue
             assert math.isfinite(float(record[f"{column} (dmzoo)"])), (record["run"], column)
             reported = PAPER[table_key]["rows"][record["paper row"]][paper["columns"].index(column)]
             if reported is not None:
@@ -57,10 +61,16 @@ def check_table(out: Path, table_key: str, run_rows: list[str]):
                     float(record[f"{column} (dmzoo)"]) - reported, abs=1e-5)
 
 
+#: The comparison rows of Table 1 -> (model, official loss or the DM-LRN pipeline's).
+COMPARISON_ROWS = {"Gansbeke et al.": ("van_gansbeke2019", "gansbeke_mse"), "Li et al.": ("msg_chn", "msg_chn_mse"),
+                   "Gansbeke et al. (ours)": ("van_gansbeke2019", "pairwise_log_l1"),
+                   "Li et al. (ours)": ("msg_chn", "pairwise_log_l1")}
+
+
 def test_mp3d_table_smoke_and_rerun_skips(tmp_path, capsys, precision):
     out = tmp_path / "mp3d"
     load("mp3d_table").main(["--out", str(out)])
-    check_table(out, "mp3d_test", ["DM-LRN", "LRN", "LRN + mask"])
+    check_table(out, "mp3d_test", ["DM-LRN", "LRN", "LRN + mask", *COMPARISON_ROWS])
     for run, smoke_model in (("DM-LRN", "dm_lrn_b0"), ("LRN", "lrn_b0"), ("LRN_+_mask", "lrn_mask_b0")):
         assert (out / run / "checkpoints" / "last.ckpt").is_file()
         config = yaml.safe_load((out / run / "config.yaml").read_text())
@@ -69,11 +79,43 @@ def test_mp3d_table_smoke_and_rerun_skips(tmp_path, capsys, precision):
         assert model["loss"] == "pairwise_log_l1" and model["align_median"]
         assert config["seed_everything"] == 0 and model["channels_last"]  # the config's, not drifted
         assert config["trainer"]["precision"] == default_precision() == precision
+    for run, (name, loss) in COMPARISON_ROWS.items():  # every trainable row trains, each its own way
+        directory = out / Experiment(run, "").dirname
+        assert (directory / "checkpoints" / "last.ckpt").is_file()
+        model = yaml.safe_load((directory / "config.yaml").read_text())["model"]["init_args"]
+        assert (model["model"], model["loss"]) == (name, loss)
+        assert model["align_median"] == (loss == "pairwise_log_l1")
+        assert model["lr_schedule"] == (None if "(ours)" in run else "plateau" if name == "van_gansbeke2019"
+                                        else "multistep")
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("metrics.json")}
     capsys.readouterr()
     load("mp3d_table").main(["--out", str(out)])
-    assert capsys.readouterr().out.count("finished earlier") == 3
+    assert capsys.readouterr().out.count("finished earlier") == 7
     assert stamps == {p: p.stat().st_mtime_ns for p in out.rglob("metrics.json")}
+
+
+def test_mp3d_table_tests_released_and_own_weights_row_by_row(tmp_path, release_folder, capsys):
+    """``--checkpoint FOLDER`` fits the DM-LRN rows; ``ROW=FILE`` gives a comparison row a release-format file."""
+    li = dmzoo.create_model("msg_chn")
+    li_file = tmp_path / "final.pth.tar"  # MSG-CHN's trainer checkpoint: {"net": DataParallel state dict, ...}
+    torch.save({"net": {f"module.{k}": v for k, v in li.state_dict().items()}, "epoch": 28}, li_file)
+    out = tmp_path / "mp3d"
+    table = load("mp3d_table").main(["--out", str(out), "--checkpoint", str(release_folder),
+                                     "--checkpoint", f"Li et al.={li_file}"])
+    printed = capsys.readouterr().out
+    for left_out in ("Gansbeke et al.", "Gansbeke et al. (ours)", "Li et al. (ours)", "Huang et al."):
+        assert f"[{left_out}] left out: no --checkpoint fits" in printed
+    with open(out / "results.csv") as handle:
+        assert [r["run"] for r in csv.DictReader(handle)] == ["DM-LRN", "LRN", "LRN + mask", "Li et al."]
+    assert not (out / "Li_et_al." / "checkpoints" / "last.ckpt").exists()  # tested, never trained
+    config = yaml.safe_load((out / "Li_et_al." / "config.yaml").read_text())["model"]["init_args"]
+    assert config["init_weights"] == str(li_file) and config["model"] == "msg_chn"
+    recorded = json.loads((out / "Li_et_al." / "metrics.json").read_text())
+    module = dmzoo.DepthCompletionSystem(model="msg_chn", init_weights=str(li_file))
+    trainer = L.Trainer(logger=False, enable_progress_bar=False, enable_model_summary=False)
+    expected = trainer.test(module, MotorcycleDataModule(**SMOKE_DATA["init_args"]), verbose=False)[0]
+    assert recorded["rmse"] == pytest.approx(float(expected["test/rmse"]), rel=1e-6)
+    assert "| Li et al. |" in table
 
 
 @pytest.mark.parametrize("dataset,table,precision", [("matterport", "mp3d_loss_ablation", "32-true"),
@@ -88,12 +130,19 @@ def test_loss_ablation_smoke(tmp_path, dataset, table, precision):
 @pytest.mark.parametrize("precision", ["bf16-mixed"], indirect=True)
 def test_nyu_sampling_smoke(tmp_path, precision):
     load("nyu_sampling").main(["--out", str(tmp_path)])
-    check_table(tmp_path, "nyu_test", ["DM-LRN"])
+    sparse = [c for c in PAPER["nyu_test"]["columns"] if c.startswith("sparse")]
+    check_table(tmp_path, "nyu_test", ["DM-LRN", "Huang et al.", "Gansbeke et al.", "Li et al."],
+                missing={"Huang et al.": sparse})  # the paper trains Huang et al. semi-dense only
     semi = json.loads((tmp_path / "semi-dense" / "metrics.json").read_text())
     with open(tmp_path / "results.csv") as handle:
         row = next(csv.DictReader(handle))
     # NYUv2's table prints delta in percent.
     assert float(row["semi-dense delta_1.25 (dmzoo)"]) == pytest.approx(100 * semi["delta_1.25"], rel=1e-5)
+    for run, loss in (("Huang_et_al._semi-dense", "huang_boundary_consistency"),
+                      ("Gansbeke_et_al._sparse", "gansbeke_mse"), ("Li_et_al._semi-dense", "msg_chn_mse")):
+        config = yaml.safe_load((tmp_path / run / "config.yaml").read_text())
+        assert config["model"]["init_args"]["loss"] == loss  # the official training procedure
+    assert not (tmp_path / "Huang_et_al._sparse").exists()
 
 
 @pytest.mark.parametrize("precision", ["bf16-mixed"], indirect=True)
@@ -104,7 +153,7 @@ def test_kitti_table_and_scannet_cross_smoke(tmp_path, precision):
     metrics = json.loads((tmp_path / "kitti" / "DM-LRN" / "metrics.json").read_text())
     assert {"rmse", "mae", "irmse", "imae"} <= set(metrics)
     load("scannet_cross").main(["--out", str(tmp_path / "scannet")])
-    check_table(tmp_path / "scannet", "scannet_test", ["DM-LRN"])
+    check_table(tmp_path / "scannet", "scannet_test", ["DM-LRN", "Gansbeke et al.", "Li et al."])
 
 
 def test_backbone_ablation_smoke_writes_the_plot(tmp_path):
@@ -217,7 +266,7 @@ def test_recipe_evaluates_trained_weights_without_training(tmp_path, release_fol
     assert recorded["rmse"] == pytest.approx(float(expected["test/rmse"]), rel=1e-6)
     with pytest.raises(ValueError, match="neither a file, a folder nor a pretrained tag of "
                                          "dm_lrn_b4 \\(its tags: mp3d, mp3d_berhu\\)"):
-        load("scannet_cross").main(["--out", str(tmp_path / "x"), "--checkpoint", "kitti"])
+        load("scannet_cross").main(["--out", str(tmp_path / "x"), "--checkpoint", "nyu"])
 
 
 def test_recipe_and_dmzoo_fit_resolve_the_identical_run(tmp_path, capsys):

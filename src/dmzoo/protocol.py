@@ -126,7 +126,8 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
     return [
         Setting("data", f"{dataset}, {size}", "paper, Experimental setup, Datasets", "data.init_args.root",
                 f"{dataset} {size}"),
-        Setting("model", name, "paper, Table 1 and Appendix B", init + "model", name),
+        Setting("model", name, "paper, Table 1 and Appendix B" if comparison is None else
+                f"{comparison.paper}; the function of {comparison.official_code}", init + "model", name),
         Setting("batch", f"{batch}" + (f" x {accumulate} accumulated = {total}" if accumulate > 1 else ""),
                 training_source or ("authors' configs/*.yaml (train.batch_size: 32); the paper gives none" if total == 32
                                     else "dmzoo's choice (the authors' configs use 32; the paper gives none)"),
@@ -142,7 +143,7 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
                 if comparison is None else comparison.start_source, init + "pretrained", start_short),
         Setting("batch norm", bn, f"{_PAPER}; the released loop: authors' engine/train.py and engine/val.py",
                 "trainer.callbacks: dmzoo.callbacks.BatchNormSchedule", bn_short),
-        Setting("augmentation", augmentation,
+        Setting("augmentation", augmentation, training_source or
                 "paper, Results, KITTI (a flip); the paper and authors' train_matterport.py augment no indoor set",
                 "data.init_args.augment", "no augmentation" if augmentation == "none" else augmentation),
         Setting("input", input_value, "paper, Approach, Training strategy",
@@ -263,7 +264,7 @@ def format_card(cards: Mapping[str, Sequence[Setting]]) -> str:
     A setting whose value differs between runs lists each run's value.
     """
     first = next(iter(cards.values()))
-    lines = [f"Runs: {', '.join(cards)}.", "", "| setting | value | source | config key |", "|---|---|---|---|"]
+    lines = [f"Runs: {', '.join(cards)}" + ("" if list(cards)[-1].endswith(".") else "."), "", "| setting | value | source | config key |", "|---|---|---|---|"]
     for index, setting in enumerate(first):
         values = [card[index].value for card in cards.values()]
         value = values[0] if len(set(values)) == 1 else "; ".join(f"{run}: {v}" for run, v in zip(cards, values))

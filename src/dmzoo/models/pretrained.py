@@ -186,7 +186,7 @@ DRIVE_TAGS: dict[str, DriveTag] = {t.name: t for t in [
              "https://github.com/anglixjtu/msg_chn_wacv20#results", file_id="15u4MP3y4MtTk2ile-bwX8Ff2qdufCgxf"),
     # main.py copies the best epoch to model_best_epoch_<N>.pth.tar: {"state_dict": ..., "epoch": ...,
     # "optimizer": ..., "loss": ...}, keys with "module." when trained with --multi (DataParallel).
-    DriveTag("van_gansbeke2019", "kitti", "model_best_epoch*.pth.tar", "CC BY-NC 4.0",
+    DriveTag("van_gansbeke2019", "kitti", "model_best_epoch*.pth.tar", "CC BY-NC 4.0 (non-commercial)",
              "KITTI depth completion (train split; global branch started from Cityscapes ERFNet)",
              "https://github.com/wvangansbeke/Sparse-Depth-Completion#trained-models",
              folder_id="1U7dvH4sC85KRVuV19fRpaMzJjE-m3D9x"),

@@ -61,6 +61,10 @@ class ComparisonNet(ForeignDepthNet):
     multiple: int = 1
     #: The official output used at test (the one ``forward`` returns the log of).
     main_output: str = ""
+    #: One line on what the network is, for the model table.
+    summary: str = ""
+    #: The parameter count of the official network (the port's must equal it).
+    official_parameters: int = 0
     #: The official repository and commit whose function this port computes.
     official_code: str = ""
     #: The registered name of the official training loss (a run with it is an "official" run).

@@ -168,6 +168,8 @@ class HuangNet(ComparisonNet):
     weights_licence = "unstated (the repository's code is MIT)"
     multiple = 4
     main_output = "depth"
+    summary = "gated convolutions with skip additions; RGB, depth, estimated normals and boundaries, mask in"
+    official_parameters = 6_558_434
     official_code = "patrickwu2/Depth-Completion @ 5461d45"
     official_loss = "huang_boundary_consistency"
     extra_inputs = ("normals", "boundary")

@@ -158,6 +158,8 @@ class MSGCHN(ComparisonNet):
     weights_licence = "unstated (the repository's code is Apache-2.0)"
     multiple = 16
     main_output = "output_d11"
+    summary = "multi-scale guided cascade of three hourglasses, image encoder skips (32 channels)"
+    official_parameters = 363_971
     official_code = "anglixjtu/msg_chn_wacv20 @ 6910894 (workspace/exp_msg_chn)"
     official_loss = "msg_chn_mse"
     #: Every resize is by a fixed factor (2 x 2 and 4 x 4 pooling, x2 and x4 upsampling), which a

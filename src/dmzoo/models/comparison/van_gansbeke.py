@@ -213,7 +213,8 @@ class VanGansbeke2019(ComparisonNet):
     :meth:`parameter_groups` keeps the single default group.
 
     Args:
-        min_depth: metres; the main output is clamped below at it before its log.
+        min_depth, max_depth: metres; the main output is clamped to [min_depth, max_depth] before
+            its log (max_depth None: no cap; the official KITTI test caps at :data:`TEST_MAX_DEPTH`).
     """
 
     family = "Van Gansbeke et al."
@@ -224,11 +225,19 @@ class VanGansbeke2019(ComparisonNet):
     multiple = 8
     main_output = "out"
     extra_inputs = ()
+    summary = "ERFNet global branch and two-hourglass local branch, fused by learned confidences"
+    official_parameters = 2_545_140
+    official_code = "wvangansbeke/Sparse-Depth-Completion @ a01ac3c (main.py)"
+    official_loss = "gansbeke_mse"
+    start_name = "Cityscapes ERFNet weights in the global branch"
+    start_source = ("dmzoo's choice: the official KITTI training starts the global branch from Cityscapes ERFNet "
+                    "weights; the paper does not say whether its Matterport3D and NYUv2 runs did "
+                    "(model.init_args.pretrained: path to erfnet_pretrained.pth)")
     #: Metres: the official test clamps ``out`` to [0, this]; :meth:`official` does not.
     test_max_depth = TEST_MAX_DEPTH
 
-    def __init__(self, min_depth: float = DEFAULT_MIN_DEPTH) -> None:
-        super().__init__(min_depth)
+    def __init__(self, min_depth: float = DEFAULT_MIN_DEPTH, max_depth: float | None = None) -> None:
+        super().__init__(min_depth, max_depth)
         self.depthnet = ERFNet(in_channels=4, out_channels=3)
         self.convbnrelu = nn.Sequential(_conv3x3(2, 32), nn.ReLU())
         self.hourglass1 = Hourglass(32, merge="concat")
@@ -287,7 +296,7 @@ def load_erfnet_start(model: VanGansbeke2019, path: str | os.PathLike) -> list[s
 
 @register_model("van_gansbeke2019")
 def van_gansbeke2019(pretrained: bool | str | os.PathLike = False, **overrides) -> VanGansbeke2019:
-    """Van Gansbeke et al. 2019 (``min_depth`` may be overridden).
+    """Van Gansbeke et al. 2019 (``min_depth`` and ``max_depth`` may be overridden).
 
     ``pretrained``: ``False`` (random weights), or the path of the Cityscapes ERFNet state dict
     (``erfnet_pretrained.pth``), which fills the global branch as the official training starts
