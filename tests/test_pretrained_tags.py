@@ -266,7 +266,7 @@ def model_table(monkeypatch):
 def test_the_model_table_row_of_a_comparison_model_has_both_licences(tiny, monkeypatch):
     script = model_table(monkeypatch)
     count = sum(p.numel() for p in TinyNet().parameters()) / 1e6
-    assert script.row(TINY) == (f"| `{TINY}` | Tiny | a test network | — | {count:.3f} | — | MIT (port of "
+    assert script.row(TINY) == (f"| `{TINY}` | Tiny (a test network) | — | — | {count:.3f} | — | MIT (port of "
                                 f"BSD-3-Clause code) | CC0-1.0 | `{TINY}.kitti` (Drive) |")
     monkeypatch.delitem(DRIVE_TAGS, f"{TINY}.kitti")  # no trained weights: no weights licence either
     assert script.row(TINY).endswith("| MIT (port of BSD-3-Clause code) | — | — |")

@@ -69,3 +69,23 @@ def test_docs_reproducing_holds_the_current_card_of_every_recipe(monkeypatch):
     doc = (ROOT / "docs" / "reproducing.md").read_text()
     block = re.search(re.escape(script.START) + r"\n(.*)\n" + re.escape(script.END), doc, flags=re.S)
     assert block is not None and block[1] == script.cards(), "run `make reproducing-doc`"
+
+
+def test_an_official_comparison_run_names_the_official_code_and_its_choices():
+    official = {s.name: s for s in protocol_card(resolve_config("matterport_msg_chn"))}
+    ours = {s.name: s for s in protocol_card(resolve_config("matterport_msg_chn_ours"))}
+    assert official["optimizer"].value == "Adam, lr 0.001, betas (0.9, 0.999), weight decay 0.0002"
+    assert official["optimizer"].source.startswith("anglixjtu/msg_chn_wacv20 @ 6910894")
+    assert official["lr schedule"].value.startswith("MultiStepLR {'milestones': [4, 9, 14,")
+    assert official["loss reduction"].value == "the official loss's own"
+    assert official["output"].short == "clamp [0.001 m, no cap]"
+    assert official["output"].source.startswith("dmzoo's choice: the paper does not say how the KITTI crop")
+    assert ours["loss"].value == "pairwise_log_l1" and ours["batch"].value == "32"
+    assert ours["optimizer"].source == "paper, Experimental setup, Implementation details"
+    assert ours["lr schedule"].value == "constant"
+    dm_lrn = {s.name: s for s in protocol_card(resolve_config("matterport_dm_lrn_b4"))}
+    assert dm_lrn["output"].value == "log depth, the network's own output"
+    gansbeke = {s.name: s for s in protocol_card(resolve_config(
+        "matterport_van_gansbeke2019", {"model.init_args.pretrained": "erfnet_pretrained.pth"}))}
+    assert gansbeke["ImageNet start"].value == "Cityscapes ERFNet weights in the global branch from erfnet_pretrained.pth"
+    assert gansbeke["ImageNet start"].source.startswith("dmzoo's choice: the official KITTI training starts")

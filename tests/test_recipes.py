@@ -48,6 +48,9 @@ def check_table(out: Path, table_key: str, run_rows: list[str], missing: dict[st
     assert [r["run"] for r in records] == run_rows
     for record in records:
         for column in extras:
+            if column in (missing or {}).get(record["run"], []):
+                assert record[f"{column} (dmzoo)"] == "--", (record["run"], column)
+                continue
             assert math.isfinite(float(record[f"{column} (dmzoo)"])), (record["run"], column)
         for column in paper["columns"]:
             if column in (missing or {}).get(record["run"], []):
@@ -130,7 +133,7 @@ def test_loss_ablation_smoke(tmp_path, dataset, table, precision):
 @pytest.mark.parametrize("precision", ["bf16-mixed"], indirect=True)
 def test_nyu_sampling_smoke(tmp_path, precision):
     load("nyu_sampling").main(["--out", str(tmp_path)])
-    sparse = [c for c in PAPER["nyu_test"]["columns"] if c.startswith("sparse")]
+    sparse = [c for c in [*PAPER["nyu_test"]["columns"], *PAPER["nyu_test"]["extra_metrics"]] if c.startswith("sparse")]
     check_table(tmp_path, "nyu_test", ["DM-LRN", "Huang et al.", "Gansbeke et al.", "Li et al."],
                 missing={"Huang et al.": sparse})  # the paper trains Huang et al. semi-dense only
     semi = json.loads((tmp_path / "semi-dense" / "metrics.json").read_text())
@@ -221,9 +224,15 @@ def test_protocol_flag_prints_every_card_and_runs_nothing(tmp_path, capsys):
         load("mp3d_table").main(["--out", str(tmp_path), "--protocol", "--data-root", str(tmp_path)])
     printed = capsys.readouterr().out
     assert exit_info.value.code == 0 and not any(tmp_path.iterdir())
-    assert "Runs: DM-LRN, LRN, LRN + mask." in printed
-    assert "| model | DM-LRN: dm_lrn_b4; LRN: lrn_b4; LRN + mask: lrn_mask_b4 |" in printed
-    assert "| batch | 32 |" in printed and "| loss reduction | mean over every valid pixel of the batch |" in printed
+    assert ("Runs: DM-LRN, LRN, LRN + mask, Gansbeke et al., Li et al., Gansbeke et al. (ours), "
+            "Li et al. (ours).") in printed
+    assert ("| model | DM-LRN: dm_lrn_b4; LRN: lrn_b4; LRN + mask: lrn_mask_b4; Gansbeke et al.: van_gansbeke2019; "
+            "Li et al.: msg_chn; Gansbeke et al. (ours): van_gansbeke2019; Li et al. (ours): msg_chn |") in printed
+    assert "| batch | DM-LRN: 32; LRN: 32; LRN + mask: 32; Gansbeke et al.: 7; Li et al.: 16; Gansbeke et al. (ours): 32;" \
+        in printed
+    assert ("| loss reduction | DM-LRN: mean over every valid pixel of the batch; LRN: mean over every valid pixel of "
+            "the batch; LRN + mask: mean over every valid pixel of the batch; Gansbeke et al.: the official loss's own;") \
+        in printed
     assert "`model.init_args.align_median`" in printed and "authors' utils/model_zoo.py" in printed
     released = resolve_budget(recipe_parser("t").parse_args(["--loss-setting", "released"]), "t").overrides
     assert released["model.init_args.loss"] == "log_l1" and released["model.init_args.align_median"] is False

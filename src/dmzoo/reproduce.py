@@ -439,7 +439,7 @@ def write_table(out: Path, table_key: str, results: Mapping[str, Mapping[str, fl
         ours = [metrics[key] * factor if key in metrics else None for key, factor in columns.values()]
         theirs = [reported[c] for c in columns]
         diff = [None if t is None or o is None else o - t for o, t in zip(ours, theirs)]
-        extra = [metrics.get(key, math.nan) * factor for key, factor in extras.values()]
+        extra = [metrics[key] * factor if key in metrics else None for key, factor in extras.values()]
         records.append([name, paper_row, *ours, *theirs, *diff, *extra])
     with open(out / "results.csv", "w", newline="") as handle:
         writer = csv.writer(handle)

@@ -35,8 +35,12 @@ DEFAULT_MIN_DEPTH = 1e-3
 
 
 def straight_through_clamp(depth: Tensor, min_depth: float, max_depth: float | None = None) -> Tensor:
-    """``depth`` clamped to ``[min_depth, max_depth]``, with the gradient of the identity."""
-    return depth + (depth.clamp(min_depth, max_depth) - depth).detach()
+    """``depth`` clamped to ``[min_depth, max_depth]``, with the gradient of the identity.
+
+    The value is the clamp's exactly (``depth - depth.detach()`` is 0 in any float format), so a
+    far negative bf16 prediction cannot cancel to 0 m on its way through the clamp.
+    """
+    return depth.clamp(min_depth, max_depth).detach() + (depth - depth.detach())
 
 
 class ComparisonNet(ForeignDepthNet):
@@ -130,8 +134,11 @@ class ComparisonNet(ForeignDepthNet):
         return {name: value[..., :height, :width] for name, value in out.items()}
 
     def log_depth(self, outputs: Mapping[str, Tensor]) -> Tensor:
-        """Log of the main output (metres), clamped to ``[min_depth, max_depth]`` (straight-through gradient)."""
-        return straight_through_clamp(outputs[self.main_output], self.min_depth, self.max_depth).log()
+        """Log of the main output (metres), clamped to ``[min_depth, max_depth]`` (straight-through
+        gradient), in at least float32 (a bf16 log of 1 mm would round)."""
+        depth = outputs[self.main_output]
+        depth = depth.to(torch.promote_types(depth.dtype, torch.float32))
+        return straight_through_clamp(depth, self.min_depth, self.max_depth).log()
 
     def forward(self, rgb: Tensor, depth: Tensor, mask: Tensor | None = None,
                 **extra: Tensor | None) -> Tensor:
