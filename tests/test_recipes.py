@@ -376,3 +376,18 @@ def test_modulation_cost_trains_the_three_models_under_one_budget(tmp_path, prec
     assert "| DM-LRN lite | " in table
     with pytest.raises(SystemExit):
         load("modulation_cost").main(["--out", str(tmp_path), "--checkpoint", "mp3d"])
+
+
+def test_kitti_table_tests_the_comparison_models_released_weights(tmp_path, capsys):
+    files = {}
+    for row, name in (("Gansbeke", "van_gansbeke2019"), ("Li et al.", "msg_chn")):
+        files[row] = tmp_path / f"{name}.pth.tar"
+        torch.save({"state_dict": dmzoo.create_model(name).state_dict()}, files[row])
+    out = tmp_path / "kitti"
+    load("kitti_table").main(["--out", str(out), *(a for row, f in files.items() for a in ("--checkpoint", f"{row}={f}"))])
+    assert "[DM-LRN] left out: no --checkpoint fits dm_lrn_b4" in capsys.readouterr().out
+    with open(out / "results.csv") as handle:
+        assert [r["run"] for r in csv.DictReader(handle)] == ["Gansbeke", "Li et al."]
+    gansbeke = yaml.safe_load((out / "Gansbeke" / "config.yaml").read_text())["model"]["init_args"]
+    assert gansbeke["model_kwargs"] == {"max_depth": 85.0} and gansbeke["metrics"] == "kitti"  # the official test clamp
+    assert {"rmse", "irmse"} <= set(json.loads((out / "Li_et_al." / "metrics.json").read_text()))

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from dmzoo import DepthCompletionSystem
+from dmzoo import create_model as dmzoo_create
 from dmzoo.baselines import nearest_fill
 from dmzoo.recipes import zoo_compare
 from dmzoo.recipes.zoo_compare import Candidate, build_datamodule, evaluate, load_frames
@@ -91,3 +92,17 @@ def test_a_model_without_weights_is_refused_with_the_way_out():
         zoo_compare.resolve_model("lrn_mask_b0")
     with pytest.raises(ValueError, match="'nope' is neither a checkpoint file, nearest_fill nor a model"):
         zoo_compare.resolve_model("nope")
+
+
+def test_a_release_file_of_a_comparison_model_is_a_candidate(tmp_path):
+    torch.manual_seed(0)
+    li = dmzoo_create("msg_chn").eval()
+    path = tmp_path / "final.pth.tar"
+    torch.save({"net": {f"module.{k}": v for k, v in li.state_dict().items()}, "epoch": 28}, path)
+    candidate = zoo_compare.resolve_model(f"msg_chn={path}")
+    assert candidate.label == "msg_chn (final.pth.tar)" and candidate.parameters == 363_971
+    rgb, depth = torch.rand(1, 3, 24, 40), 1 + torch.rand(1, 1, 24, 40)
+    with torch.no_grad():
+        torch.testing.assert_close(candidate.complete(rgb, depth), li(rgb, depth).exp())
+    with pytest.raises(ValueError, match="'nope' is not a model"):
+        zoo_compare.resolve_model(f"nope={path}")
