@@ -39,6 +39,10 @@ class RecordStart(L.Callback):
                         "adam_step": float(state["step"]), "exp_avg": state["exp_avg"].clone()})
 
 
+#: The comparison models' official losses: their configs train the official way.
+OFFICIAL_LOSSES = ("gansbeke_mse", "msg_chn_mse", "huang_boundary_consistency")
+
+
 def test_every_shipped_config_parses_with_print_config(capsys):
     names = sorted(p.name for p in CONFIGS.glob("*.yaml"))
     assert len(names) >= 8
@@ -48,8 +52,10 @@ def test_every_shipped_config_parses_with_print_config(capsys):
         assert exit_info.value.code in (0, None), name
         printed = capsys.readouterr().out
         assert "class_path: dmzoo.module.DepthCompletionSystem" in printed, name
-        # The paper's schedule is on in every DM-LRN config; PromptDA has no batch norm to schedule.
-        assert ("BatchNormSchedule" in printed) != ("prompt_da" in printed), name
+        # The paper's schedule is on in every DM-LRN pipeline config (the comparison models' "_ours"
+        # too); PromptDA has no batch norm to schedule, and the official comparison runs train theirs.
+        official = any(f"loss: {loss}" in printed for loss in OFFICIAL_LOSSES)
+        assert ("BatchNormSchedule" in printed) != ("prompt_da" in printed or official), name
     matterport = (CONFIGS / "matterport_dm_lrn_b4.yaml").read_text()
     assert "model: dm_lrn_b4" in matterport and "loss: pairwise_log_l1" in matterport
     assert "loss: log_l2" in (CONFIGS / "kitti_log_l2.yaml").read_text()
