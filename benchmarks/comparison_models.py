@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+import warnings
 
 import torch
 
@@ -58,7 +59,13 @@ def main(argv: list[str] | None = None) -> None:
     rgb = torch.rand(args.batch, 3, *args.size, device=device)
     gt = 1 + 4 * torch.rand(args.batch, 1, *args.size, device=device)
     depth = gt * (torch.rand_like(gt) > 0.3)
-    batch = {"rgb": rgb, "depth": depth, "gt": gt}
+    # Huang et al.'s normals and boundaries, in the official loader's normalised range (the batch
+    # keys of MatterportDataModule(guidance=True); other models ignore them).
+    guidance = {"normals": torch.rand(args.batch, 3, *args.size, device=device) - 0.5,
+                "boundary": torch.rand(args.batch, 1, *args.size, device=device) - 0.5}
+    batch = {"rgb": rgb, "depth": depth, "gt": gt, **guidance}
+    warnings.filterwarnings("ignore", message=r"You are trying to `self.log\(\)`")  # no Trainer here
+    warnings.filterwarnings("ignore", message="HuangNet got no")  # forward_gflop's call, without guidance
     built = {name: build(name, args.pipeline, device) for name in args.models}
     forward = {name: [] for name in args.models}
     step = {name: [] for name in args.models}
@@ -68,7 +75,7 @@ def main(argv: list[str] | None = None) -> None:
             sync(device)
             start = time.perf_counter()
             with torch.no_grad():
-                module.infer(rgb, depth)
+                module.infer(rgb, depth, **module.extra_inputs(batch))
             sync(device)
             forward_seconds = time.perf_counter() - start
             module.train()
