@@ -154,7 +154,8 @@ class DepthCompletionSystem(L.LightningModule):
         compile_model: opt-in ``torch.compile`` of the network for training and inference: ``False``,
             ``True`` (default options) or a mapping of ``torch.compile`` keyword arguments (e.g.
             ``{"mode": "max-autotune"}``). The compiled wrapper is not a submodule, so
-            checkpoints keep the plain parameter names and load with or without compilation.
+            checkpoints keep the plain parameter names and load with or without compilation. An
+            official loss of a comparison model trains through ``model.outputs``, which is not compiled.
         optimizer: ``"adam"`` (the paper's; ``weight_decay`` is added to the gradient, L2 style) or
             ``"adamw"`` (decoupled weight decay, Loshchilov and Hutter: each step also shrinks the
             weights by ``lr * weight_decay``; PromptDA's authors fine-tune with it). The two are
