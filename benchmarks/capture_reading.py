@@ -2,7 +2,7 @@
 
 Can the capture readers keep a DM-LRN busy at inference? This script writes one synthetic
 capture per layout into a temporary folder, in the real file formats and at the real
-resolutions (``tests/capture_fixtures.py``, textured colour):
+resolutions (``tests/fixtures/captures.py``, textured colour):
 
 * ``tum``, ``redwood``: 640x480 colour PNG / JPEG and 16-bit depth PNG;
 * ``stray``: a 1920x1440 HEVC ``rgb.mp4`` (a keyframe every 30 frames) with 256x192 depth and
@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-import capture_fixtures as fixtures  # noqa: E402
+from fixtures import captures as fixtures  # noqa: E402
 
 import dmzoo  # noqa: E402
 from dmzoo.data.layouts import open_capture  # noqa: E402

@@ -1,7 +1,7 @@
 """Data-loading throughput against the ``dm_lrn_b4`` training step rate, measured in one run.
 
 Can the DataModules keep a DM-LRN busy? This script writes two fixtures into a temporary
-folder with the real file formats (``tests/dataset_fixtures.py``):
+folder with the real file formats (``tests/fixtures/datasets.py``):
 
 * Matterport3D (Huang et al. layout, 256x320 JPEG + two 16-bit PNGs per frame), loaded in
   ``sensor`` mode with the default training augmentation;
@@ -31,7 +31,7 @@ import torch
 from torch.utils.data import DataLoader, default_collate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-import dataset_fixtures as fixtures  # noqa: E402
+from fixtures import datasets as fixtures  # noqa: E402
 
 from dmzoo.data.matterport import MatterportDataModule  # noqa: E402
 from dmzoo.data.nyuv2 import NYUv2DataModule  # noqa: E402
