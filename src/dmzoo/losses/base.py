@@ -27,7 +27,7 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
-__all__ = ["DepthLoss", "LossInputs", "OutputsLoss", "REDUCTIONS", "Reduction", "check_reduction", "prepare_inputs",
+__all__ = ["DepthLoss", "LossInputs", "OutputsLoss", "masked_mse", "with_mask", "REDUCTIONS", "Reduction", "check_reduction", "prepare_inputs",
            "reduce_over_images"]
 
 Reduction = Literal["image", "pixels"]
@@ -97,15 +97,24 @@ def prepare_inputs(log_pred: Tensor, gt: Tensor, mask: Tensor | None = None) -> 
     batch = log_pred.shape[0]
     log_pred = log_pred.to(dtype).reshape(batch, -1)
     gt = gt.to(dtype).reshape(batch, -1)
-    valid = (gt > 0) & torch.isfinite(gt)
-    if mask is not None:
-        mask = mask.reshape(batch, -1)
-        valid = valid & (mask if mask.dtype == torch.bool else mask > 0)
+    valid = with_mask((gt > 0) & torch.isfinite(gt), None if mask is None else mask.reshape(batch, -1))
     safe_log_pred = torch.where(valid, log_pred, 0.0)
     safe_gt = torch.where(valid, gt, 1.0)
     return LossInputs(
         safe_log_pred, safe_gt, torch.log(safe_gt), valid, valid.sum(dim=1).to(dtype)
     )
+
+
+def with_mask(valid: Tensor, mask: Tensor | None) -> Tensor:
+    """``valid`` and, where a ``mask`` is given, its True (bool) or > 0 (numeric) pixels."""
+    return valid if mask is None else valid & (mask if mask.dtype == torch.bool else mask > 0)
+
+
+def masked_mse(prediction: Tensor, gt: Tensor, valid: Tensor) -> Tensor:
+    """Squared error (metres squared) summed over the ``valid`` pixels of the batch, over their
+    number (0 with a gradient where none is valid): the official comparison losses' reduction."""
+    residual = torch.where(valid, gt - prediction, 0.0)
+    return residual.square().sum() / valid.sum().clamp(min=1)
 
 
 def check_reduction(reduction: object) -> str:

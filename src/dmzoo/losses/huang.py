@@ -25,7 +25,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from dmzoo.losses.base import OutputsLoss
+from dmzoo.losses.base import OutputsLoss, with_mask
 from dmzoo.losses.registry import register_loss
 
 __all__ = ["BoundaryUNet", "HuangBoundaryConsistencyLoss", "sobel_edges"]
@@ -155,9 +155,7 @@ class HuangBoundaryConsistencyLoss(OutputsLoss):
         if gt.shape != depth.shape:
             raise ValueError(f"gt must be the depth output's shape {tuple(depth.shape)} (N x 1 x H x W metres), "
                              f"got {tuple(gt.shape)}")
-        valid = (gt > 0) & torch.isfinite(gt)
-        if mask is not None:
-            valid = valid & (mask if mask.dtype == torch.bool else mask > 0)
+        valid = with_mask((gt > 0) & torch.isfinite(gt), mask)
         gt = torch.where(valid, gt.to(depth.dtype), 0.0)
         target = torch.where(valid, sobel_edges(gt, self.edge_scale), 0.0)
         return {"depth_L1": (torch.where(valid, depth, 0.0) - gt).abs().mean(),

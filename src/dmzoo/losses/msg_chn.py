@@ -15,10 +15,10 @@ from collections.abc import Mapping, Sequence
 import torch
 from torch import Tensor
 
-from .base import OutputsLoss
+from .base import OutputsLoss, masked_mse, with_mask
 from .registry import register_loss
 
-__all__ = ["MSGCHNLoss", "OFFICIAL_SCHEDULE", "OUTPUTS", "masked_mse"]
+__all__ = ["MSGCHNLoss", "OFFICIAL_SCHEDULE", "OUTPUTS"]
 
 #: The official outputs the loss trains on, finest first.
 OUTPUTS = ("output_d11", "output_d12", "output_d14")
@@ -28,12 +28,6 @@ OFFICIAL_SCHEDULE: tuple[tuple[int, dict[str, float]], ...] = (
     (5, {"output_d11": 1.0, "output_d12": 0.1, "output_d14": 0.1}),
     (10, {"output_d11": 1.0}),
 )
-
-
-def masked_mse(prediction: Tensor, gt: Tensor, valid: Tensor) -> Tensor:
-    """Squared error (metres squared) summed over the ``valid`` pixels of the batch, over their number."""
-    residual = torch.where(valid, gt - prediction, 0.0)
-    return residual.square().sum() / valid.sum().clamp(min=1)
 
 
 @register_loss("msg_chn_mse")
@@ -92,9 +86,7 @@ class MSGCHNLoss(OutputsLoss):
                                  f"{tuple(gt.shape)}; both must be N x 1 x H x W at the same size")
         dtype = torch.promote_types(gt.dtype, torch.float32)
         gt = gt.to(dtype)
-        valid = (gt != 0) & torch.isfinite(gt)
-        if mask is not None:
-            valid = valid & (mask if mask.dtype == torch.bool else mask > 0)
+        valid = with_mask((gt != 0) & torch.isfinite(gt), mask)
         terms = [w * masked_mse(outputs[name].to(dtype), gt, valid) for name, w in weights.items()]
         return sum(terms[1:], terms[0])
 

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 import torch
 from torch import Tensor
 
-from .base import OutputsLoss
+from .base import OutputsLoss, masked_mse, with_mask
 from .registry import register_loss
 
 __all__ = ["GansbekeMSELoss"]
@@ -60,13 +60,8 @@ class GansbekeMSELoss(OutputsLoss):
             raise ValueError(f"mask must have gt's shape {tuple(gt.shape)}, got {tuple(mask.shape)}")
         dtype = torch.promote_types(gt.dtype, torch.float32)
         gt = gt.to(dtype)
-        valid = (gt > 0) & torch.isfinite(gt)
-        if mask is not None:
-            valid = valid & (mask if mask.dtype == torch.bool else mask > 0)
-        count = valid.sum().clamp(min=1).to(dtype)
-        gt = torch.where(valid, gt, 0.0)
-        return {name: torch.where(valid, outputs[name][:, 0:1].to(dtype) - gt, 0.0).square().sum() / count
-                for name in self.TERMS}
+        valid = with_mask((gt > 0) & torch.isfinite(gt), mask)
+        return {name: masked_mse(outputs[name][:, 0:1].to(dtype), gt, valid) for name in self.TERMS}
 
     def forward(self, outputs: Mapping[str, Tensor], gt: Tensor, mask: Tensor | None = None) -> Tensor:
         """The weighted sum of :meth:`terms`."""
