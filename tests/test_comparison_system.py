@@ -139,3 +139,15 @@ def test_plateau_follows_validation_rmse(toy_model):
     assert scheduler["scheduler"].patience == 2 and scheduler["scheduler"].factor == 0.5
     with pytest.raises(ValueError, match="unknown lr_schedule 'cosine'; choose one of"):
         DepthCompletionSystem(model=toy_model, lr_schedule="cosine")
+
+
+def test_the_clamp_of_a_bf16_output_far_below_zero_stays_at_min_depth():
+    # Under bf16 autocast a prediction of -300 m plus (1 mm + 300 m) rounds to 0 m: the clamp must
+    # not be built that way, and the log is taken in float32.
+    model = Toy(min_depth=1e-3)
+    depth = torch.tensor([-300.0, 2.0], dtype=torch.bfloat16).view(1, 1, 1, 2).requires_grad_()
+    log = model.log_depth({"out": depth})
+    assert log.dtype == torch.float32 and torch.isfinite(log).all()
+    torch.testing.assert_close(log.detach().exp(), torch.tensor([1e-3, 2.0]).view(1, 1, 1, 2))
+    log.sum().backward()
+    assert torch.isfinite(depth.grad.float()).all() and float(depth.grad[0, 0, 0, 0]) > 0
