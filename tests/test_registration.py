@@ -162,3 +162,27 @@ def test_a_depth_discontinuity_keeps_foreground_and_background_apart():
         assert np.all(registered[on_square] == 1.0), shift
         assert np.all(registered[wall_seen] == 3.0), shift
         assert np.all(registered[~on_square & ~wall_seen & (far_u < size[1] - 0.5)] == 0.0), shift
+
+
+def test_register_color_samples_where_each_depth_pixel_lands_and_puts_missing_ones_at_the_median_depth():
+    from dmzoo.data.registration import register_color
+
+    K = np.array([[100.0, 0, 15.5], [0, 100.0, 11.5], [0, 0, 1]])
+    rgb = np.zeros((24, 32, 3), np.uint8)
+    rgb[..., 0] = np.arange(32, dtype=np.uint8)[None, :] * 4
+    rgb[..., 1] = np.arange(24, dtype=np.uint8)[:, None] * 4
+    assert np.array_equal(register_color(rgb, np.full((24, 32), 2.0), K, K, np.eye(4)), rgb)
+    # The colour camera 0.1 m to the left of the depth camera sees a wall at 2 m 5 pixels to the right.
+    T = np.eye(4)
+    T[0, 3] = 0.1
+    depth = np.full((24, 32), 2.0)
+    depth[3, 4] = 0.0  # no reading: placed at the median (2 m), so it gets the same shift
+    depth[5, 6] = 1.0  # nearer: 10 pixels
+    got = register_color(rgb, depth, K, K, T)
+    shifted = rgb[:, 5:].copy()
+    shifted[5, 6] = rgb[5, 16]
+    assert np.array_equal(got[:, :27], shifted)
+    assert np.array_equal(got[5, 6], rgb[5, 16]) and np.array_equal(got[3, 4], rgb[3, 9])
+    assert not got[:, 27:].any()  # landed right of the colour image: black
+    no_reading = register_color(rgb, np.zeros((24, 32)), K, K, T)  # at infinity: only the rotation counts
+    assert np.array_equal(no_reading, rgb)

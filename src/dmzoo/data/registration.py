@@ -9,9 +9,11 @@ pixel ``(u, v)`` centred on integer coordinates (column ``u``, row ``v``). Sizes
 * :func:`scale_intrinsics` gives the matrix of the same camera on a resized grid.
 * :func:`register_depth` reprojects depth from a separate depth camera (raw Kinect, ToF) into
   the colour camera: each depth pixel's footprint is splatted, nearest surface first.
+* :func:`register_color` is the other direction: the colour each depth pixel sees, on the depth grid.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 
@@ -91,3 +93,34 @@ def register_depth(depth: np.ndarray, K_depth: np.ndarray, K_color: np.ndarray,
     np.minimum.at(nearest, target, centre_z[owner])
     nearest[np.isinf(nearest)] = 0.0
     return nearest.reshape(height, width).astype(np.float32)
+
+
+def register_color(rgb: np.ndarray, depth: np.ndarray, K_depth: np.ndarray, K_color: np.ndarray,
+                   T_color_from_depth: np.ndarray) -> np.ndarray:
+    """The colour image resampled onto the depth camera's grid (the inverse of :func:`register_depth`).
+
+    Each depth pixel is back-projected at its depth (metres), moved into the colour camera with
+    ``T_color_from_depth`` and projected with ``K_color``; the colour there is sampled bilinearly.
+    A pixel without a reading still needs a colour for completion: it is placed at the median
+    depth of the frame's readings (at infinity when there are none, where only the rotation
+    matters), so its colour is off by the parallax of that guess. Depth pixels that land outside
+    the colour image are black. Returns (H, W, 3) uint8 on the depth grid.
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    transform = np.asarray(T_color_from_depth, dtype=np.float64)
+    K_depth, K_color = np.asarray(K_depth, np.float64), np.asarray(K_color, np.float64)
+    valid = depth > 0
+    rows, cols = np.mgrid[0:depth.shape[0], 0:depth.shape[1]].astype(np.float64)
+    rays = np.stack([(cols - K_depth[0, 2]) / K_depth[0, 0], (rows - K_depth[1, 2]) / K_depth[1, 1],
+                     np.ones_like(cols)])
+    if valid.any():
+        z = np.where(valid, depth, np.median(depth[valid]))
+        points = np.einsum("ij,jhw->ihw", transform[:3, :3], rays * z) + transform[:3, 3, None, None]
+    else:
+        points = np.einsum("ij,jhw->ihw", transform[:3, :3], rays)
+    in_front = points[2] > 0
+    z = np.where(in_front, points[2], 1.0)
+    map_x = np.where(in_front, K_color[0, 0] * points[0] / z + K_color[0, 2], -1e6).astype(np.float32)
+    map_y = np.where(in_front, K_color[1, 1] * points[1] / z + K_color[1, 2], -1e6).astype(np.float32)
+    return cv2.remap(np.ascontiguousarray(rgb), map_x, map_y, cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)

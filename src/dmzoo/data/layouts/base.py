@@ -19,7 +19,7 @@ import numpy as np
 from dmzoo.data import base
 from dmzoo.data.base import FrameSource, Problem, RawSample
 from dmzoo.data.io import DataError, _open_image, check_sizes, require_dir, resize_rgb
-from dmzoo.data.registration import resize_depth_nearest, scale_intrinsics
+from dmzoo.data.registration import register_color, register_depth, resize_depth_nearest, scale_intrinsics
 
 Grid = Literal["depth", "rgb"]
 GRIDS: tuple[str, ...] = ("depth", "rgb")
@@ -34,6 +34,9 @@ class NativeFrame:
     ``depth`` float32 metres (0 = missing) on its own grid; ``confidence`` uint8 on the depth grid
     (higher = more reliable) or None; ``K_rgb`` / ``K_depth`` 3x3 intrinsics of each grid, None
     when the layout does not give them (one of them is derived from the other by scaling).
+    ``T_rgb_from_depth`` is the 4x4 rigid transform (metres) from the depth camera to a separate
+    colour camera, for cameras whose depth is not registered to colour (RealSense, Azure Kinect,
+    robots' bags); then :meth:`CaptureSource.register` reprojects instead of resizing.
     """
 
     rgb: np.ndarray
@@ -44,6 +47,7 @@ class NativeFrame:
     confidence_file: str = ""
     K_rgb: np.ndarray | None = None
     K_depth: np.ndarray | None = None
+    T_rgb_from_depth: np.ndarray | None = None
 
 
 @dataclass
@@ -76,12 +80,21 @@ class CaptureSource(FrameSource):
 
     layout: ClassVar[str] = "capture"
     default_confidence_threshold: ClassVar[int] = 0
+    recording_file: ClassVar[bool] = False
+    """True for layouts whose recording is one file (a ``.bag``, an ``.mkv``): the root may be that
+    file, or a folder holding it."""
     has_sensor = True
     has_gt = False
 
     def __init__(self, root: str | os.PathLike, *, stride: int = 1, confidence_threshold: int | None = None,
                  grid: Grid = "depth", image_size: tuple[int, int] | None = None) -> None:
-        self.root = require_dir(root, f"{self.layout} capture folder", "pass the folder the recorder wrote")
+        if self.recording_file:
+            self.root = Path(root)
+            if not self.root.exists():
+                raise DataError(f"{self.root}: {self.layout} recording does not exist; pass the file the recorder "
+                                f"wrote, or the folder holding it")
+        else:
+            self.root = require_dir(root, f"{self.layout} capture folder", "pass the folder the recorder wrote")
         if int(stride) < 1:
             raise ValueError(f"stride must be >= 1 (keep every stride-th frame), got {stride}")
         if grid not in GRIDS:
@@ -127,6 +140,12 @@ class CaptureSource(FrameSource):
     def name(self, index: int) -> str:
         return self.entries[index].name
 
+    def time(self, index: int) -> float | None:
+        """Frame ``index``'s capture time in seconds (the device clock where the recording has one),
+        or None where the layout records no time; playback paces frames by it."""
+        value = getattr(self.entries[index], "time", None)
+        return None if value is None else float(value)
+
     def read(self, index: int) -> CaptureFrame:
         """Frame ``index`` on one grid with the confidence threshold applied (see the class doc)."""
         entry = self.entries[index]
@@ -139,15 +158,18 @@ class CaptureSource(FrameSource):
                                 f"{depth.shape[0]}x{depth.shape[1]}; they must come from the same frame")
             if self.confidence_threshold > 0:
                 depth = np.where(confidence >= self.confidence_threshold, depth, np.float32(0))
-        check_sizes(native.rgb_file, native.rgb.shape, native.depth_file, depth.shape, exact=False)
-        rgb_size, depth_size = native.rgb.shape[:2], depth.shape
-        K = _intrinsics_on(native.K_rgb, rgb_size, native.K_depth, depth_size, self.grid)
-        rgb = native.rgb
-        if self.grid == "depth":
-            rgb = resize_rgb(rgb, depth_size)
+        if native.T_rgb_from_depth is not None:
+            rgb, depth, confidence, K = self.register(native, depth, confidence)
         else:
-            depth = resize_depth_nearest(depth, rgb_size)
-            confidence = None if confidence is None else resize_depth_nearest(confidence, rgb_size)
+            check_sizes(native.rgb_file, native.rgb.shape, native.depth_file, depth.shape, exact=False)
+            rgb_size, depth_size = native.rgb.shape[:2], depth.shape
+            K = _intrinsics_on(native.K_rgb, rgb_size, native.K_depth, depth_size, self.grid)
+            rgb = native.rgb
+            if self.grid == "depth":
+                rgb = resize_rgb(rgb, depth_size)
+            else:
+                depth = resize_depth_nearest(depth, rgb_size)
+                confidence = None if confidence is None else resize_depth_nearest(confidence, rgb_size)
         if self.image_size is not None and self.image_size != depth.shape:
             if K is not None:
                 K = scale_intrinsics(K, depth.shape, self.image_size)
@@ -156,6 +178,26 @@ class CaptureSource(FrameSource):
             confidence = None if confidence is None else resize_depth_nearest(confidence, self.image_size)
         return CaptureFrame(entry.name, rgb, depth.astype(np.float32, copy=False), confidence, K,
                             key=native.rgb_file)
+
+    def register(self, native: NativeFrame, depth: np.ndarray, confidence: np.ndarray | None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+        """Put a frame of separate depth and colour cameras (``native.T_rgb_from_depth`` set) on one grid.
+
+        ``grid="rgb"``: depth reprojected into the colour camera
+        (:func:`~dmzoo.data.registration.register_depth`); ``grid="depth"``: colour sampled where
+        each depth pixel lands in the colour image (:func:`~dmzoo.data.registration.register_color`).
+        Confidence is dropped on the colour grid. Layouts with lens distortion or a vendor's own
+        alignment rule override this. Returns (rgb, depth, confidence, K of the grid).
+        """
+        if native.K_rgb is None or native.K_depth is None:
+            raise DataError(f"{native.depth_file}: depth and colour come from separate cameras, so both "
+                            f"intrinsics are needed to register them; the recording gives only one")
+        if self.grid == "rgb":
+            registered = register_depth(depth, native.K_depth, native.K_rgb, native.T_rgb_from_depth,
+                                        native.rgb.shape[:2])
+            return native.rgb, registered, None, np.asarray(native.K_rgb, dtype=np.float64)
+        rgb = register_color(native.rgb, depth, native.K_depth, native.K_rgb, native.T_rgb_from_depth)
+        return rgb, depth, confidence, np.asarray(native.K_depth, dtype=np.float64)
 
     def load(self, index: int) -> RawSample:
         frame = self.read(index)
