@@ -450,8 +450,12 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     parser.add_argument("--stride", type=int, default=1, help="capture layouts: every k-th frame")
     parser.add_argument("--confidence-threshold", type=int, default=None,
                         help="capture layouts: readings below this confidence count as missing")
-    parser.add_argument("--grid", choices=("depth", "rgb"), default="depth",
-                        help="capture layouts: colour onto the depth grid, or depth onto the colour grid")
+    parser.add_argument("--grid", choices=("depth", "rgb"), default=None,
+                        help="capture layouts: colour onto the depth grid, or depth onto the colour grid "
+                             "(default: the layout's own; 'depth' for most, 'rgb' for rosbag)")
+    parser.add_argument("--extrinsics", default=None, metavar="FILE",
+                        help="capture layouts of separate depth and colour cameras (rosbag): the 4x4 "
+                             "colour-from-depth transform in metres (.npy or text), or 'identity'")
     parser.add_argument("-o", "--option", "--layout-option", dest="option", action="append", default=[],
                         metavar="KEY=VALUE", help="a capture layout option or a reading setting, by name as in verify-data, "
                              "e.g. -o camera=freiburg2")
@@ -471,8 +475,12 @@ def predict_folder_main(argv: Sequence[str]) -> int:
                                     align_median=args.align_median, depth_range=args.depth_range,
                                     runtime=args.runtime)
         else:
+            if args.grid is not None:
+                layout_options["grid"] = args.grid
+            if args.extrinsics is not None:
+                layout_options["extrinsics"] = args.extrinsics
             source = open_capture(args.layout, args.input, stride=args.stride,
-                                  confidence_threshold=args.confidence_threshold, grid=args.grid, **layout_options)
+                                  confidence_threshold=args.confidence_threshold, **layout_options)
             report = predict_capture(model, source, args.output, png_scale=args.png_scale,
                                      intrinsics=args.intrinsics, device=args.device, align_median=args.align_median,
                                      depth_range=args.depth_range, runtime=args.runtime)

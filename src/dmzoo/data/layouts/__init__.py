@@ -13,6 +13,7 @@ layout             what                                                 confiden
 ``stray``          Stray Scanner: rgb.mp4, depth/ mm, confidence/        1 (drops low)
 ``arkitscenes``    ARKitScenes lowres_wide/, lowres_depth/, confidence/  1 (drops low)
 ``scannet_sens``   ScanNet .sens files read directly                     none in the data
+``rosbag``         ROS 1 .bag, ROS 2 .db3 / .mcap image topics            none in the data
 =================  ===================================================  =====================
 """
 from __future__ import annotations
@@ -24,6 +25,7 @@ from dmzoo.data.base import Discovery, holdout_indices
 from dmzoo.data.layouts.arkitscenes import ArkitScenesSource
 from dmzoo.data.layouts.base import CaptureFrame, CaptureSource, SubsetSource
 from dmzoo.data.layouts.redwood import RedwoodSource
+from dmzoo.data.layouts.rosbag import RosbagSource
 from dmzoo.data.layouts.scannet_sens import ScanNetSensSource
 from dmzoo.data.layouts.stray import StraySource
 from dmzoo.data.layouts.tum import TumSource
@@ -32,7 +34,7 @@ __all__ = ["LAYOUTS", "CaptureFrame", "CaptureSource", "open_capture", "split_ca
 
 LAYOUTS: dict[str, type[CaptureSource]] = {
     source.layout: source for source in (TumSource, RedwoodSource, StraySource, ArkitScenesSource,
-                                         ScanNetSensSource)
+                                         ScanNetSensSource, RosbagSource)
 }
 
 
