@@ -196,7 +196,7 @@ def test_corrupt_bags_are_one_line_problems(tmp_path):
         "/d/image": [("sensor_msgs/msg/Image", short, R.START_NS)],
         "/c/image": [("sensor_msgs/msg/Image", R.image_message(store, R.START_NS, "f", R.color_image(0, (4, 6)), "rgb8"),
                       R.START_NS)]})
-    with pytest.raises(DataError, match=r"image data is 46 bytes, but 4 rows of 12 bytes make 48"):
+    with pytest.raises(DataError, match=r"image data has 46 bytes but height x step = 4 x 12 = 48"):
         open_capture("rosbag", lying.path).read(0)
     with pytest.raises(DataError, match=r"not a ROS bag \(expected .bag, .db3 or .mcap\)"):
         open_capture("rosbag", tmp_path / "T.txt" if (tmp_path / "T.txt").write_text("1") else None)
