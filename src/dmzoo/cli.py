@@ -76,7 +76,7 @@ from dmzoo.precision import default_precision
 from dmzoo.recipes import CONFIG_DIR, RECIPES, config_path, list_configs
 
 __all__ = ["COMMANDS", "DATAMODULES", "DmzooArgumentParser", "DmzooCLI", "configs_main", "export_main", "main",
-           "predict_folder_main", "recipe_main", "resolve_config_names", "resolve_model_tags"]
+           "predict_folder_main", "recipe_main", "resolve_config_names", "resolve_model_tags", "stream_main"]
 
 #: The dmzoo DataModules, by the short name ``dmzoo verify-data`` uses.
 DATAMODULES: dict[str, str] = datamodule_class_paths()
@@ -92,6 +92,8 @@ COMMANDS: dict[str, dict[str, str]] = {
         "verify-data": "check a dataset or a capture before training: dmzoo verify-data folder my_frames",
         "predict": "complete every frame of a folder or a capture: --model TAG | --checkpoint CKPT --input DIR "
                    "--output DIR (with --config FILE instead of --input: Lightning's predict)",
+        "stream": "complete frames as they arrive, keeping up: --camera realsense | --playback FILE, with --out "
+                  "DIR and --rerun [FILE.rrd]",
     },
     "models and export": {
         "export": "write a model as ONNX or TorchScript: --model TAG | --checkpoint CKPT",
@@ -405,6 +407,51 @@ def _add_weights_arguments(parser: argparse.ArgumentParser) -> None:
     weights.add_argument("--checkpoint", help="the .ckpt file of a DepthCompletionSystem (dmzoo fit, dmzoo convert)")
 
 
+def _add_session_arguments(parser: argparse.ArgumentParser) -> None:
+    """The weights (:func:`_add_weights_arguments`) and how they run: ``--runtime``, ``--device``,
+    ``--align-median`` (``dmzoo predict`` and ``dmzoo stream``; :func:`_session_model`)."""
+    from dmzoo.runtimes import RUNTIMES
+
+    _add_weights_arguments(parser)
+    parser.add_argument("--runtime", choices=("auto", *RUNTIMES), default=None,
+                        help="what runs a --checkpoint: auto (default; $DMZOO_RUNTIME replaces it) is the "
+                             "fastest installed on the CPU, the exported graph cached beside the checkpoint "
+                             "(see dmzoo.runtimes); a --model tag runs on PyTorch")
+    parser.add_argument("--device", default=None, help="e.g. cpu or cuda (default: cpu)")
+    parser.add_argument("--align-median", action=argparse.BooleanOptionalAction, default=None,
+                        help="median-align to the sensor (default: the checkpoint's setting)")
+
+
+def _session_model(args: argparse.Namespace) -> Any:
+    """The model :func:`_add_session_arguments` names: a checkpoint file runs as its exported graph
+    under ``auto`` (a :class:`~dmzoo.runtimes.CompletionSession` decides), a tag as a loaded module."""
+    from dmzoo.inference import load_module
+
+    return args.checkpoint if args.checkpoint else load_module(args.model)
+
+
+def _add_capture_arguments(parser: argparse.ArgumentParser) -> None:
+    """``-o KEY=VALUE`` layout options and reading settings, and the input depth-range check."""
+    from dmzoo.data.io import PLAUSIBLE_DEPTH_M
+
+    parser.add_argument("-o", "--option", "--layout-option", dest="option", action="append", default=[],
+                        metavar="KEY=VALUE", help="a capture layout option or a reading setting, by name as in verify-data, "
+                             "e.g. -o camera=freiburg2")
+    parser.add_argument("--depth-range", type=float, nargs=2, metavar=("LOW", "HIGH"), default=PLAUSIBLE_DEPTH_M,
+                        help="metres the median input depth of a frame must lie in (default: %(default)s)")
+    parser.add_argument("--no-depth-range", dest="depth_range", action="store_const", const=None,
+                        help="do not check the input depth units")
+
+
+def _open_viewer(target: str | None) -> Any:
+    """What ``--rerun [FILE.rrd]`` asks for: nothing (None), a recording into FILE.rrd, or (no FILE) a Rerun Viewer."""
+    if target is None:
+        return None
+    from dmzoo.viewer import RerunLog
+
+    return RerunLog(target or None)
+
+
 def _is_lightning_predict(args: Sequence[str]) -> bool:
     """Whether ``dmzoo predict ARGS`` is LightningCLI's predict: LightningCLI options, and no ``--input``."""
     if any(arg == "--input" or arg.startswith("--input=") for arg in args):
@@ -416,22 +463,16 @@ def _is_lightning_predict(args: Sequence[str]) -> bool:
 def predict_folder_main(argv: Sequence[str]) -> int:
     """``dmzoo predict --input``: complete a folder of frames; 0 = all written, 1 = some missing or
     unreadable (the rest written), 2 = bad arguments."""
-    from dmzoo.data.io import PLAUSIBLE_DEPTH_M
     from dmzoo.data.layouts import LAYOUTS, open_capture
     from dmzoo.data.verify import predict_options
-    from dmzoo.inference import load_module, predict_capture, predict_folder
-    from dmzoo.runtimes import RUNTIMES
+    from dmzoo.inference import predict_capture, predict_folder
 
     parser = argparse.ArgumentParser(
         prog="dmzoo predict", description="Complete the depth of every frame of a folder with rgb/ and depth/, "
         "or of a capture (--layout); see dmzoo.inference for the files written.",
         epilog="LightningCLI's predict (a config's DataModule, predictions kept in memory, no files): "
                "dmzoo predict --config FILE --ckpt_path CKPT; its options: dmzoo predict --config FILE --help")
-    _add_weights_arguments(parser)
-    parser.add_argument("--runtime", choices=("auto", *RUNTIMES), default=None,
-                        help="what runs a --checkpoint: auto (default; $DMZOO_RUNTIME replaces it) is the "
-                             "fastest installed on the CPU, the exported graph cached beside the checkpoint "
-                             "(see dmzoo.runtimes); a --model tag runs on PyTorch")
+    _add_session_arguments(parser)
     parser.add_argument("--input", required=True, help="folder holding rgb/ and depth/, or a capture (--layout)")
     parser.add_argument("--output", required=True, help="folder for <stem>_depth.png, _color.png, .ply")
     parser.add_argument("--depth-scale", type=float, default=None,
@@ -441,9 +482,6 @@ def predict_folder_main(argv: Sequence[str]) -> int:
                         help="output 16-bit PNG units per metre (1000 = millimetres)")
     parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                         help="pinhole intrinsics of the depth grid in pixels; writes PLY point clouds")
-    parser.add_argument("--device", default=None, help="e.g. cpu or cuda (default: cpu)")
-    parser.add_argument("--align-median", action=argparse.BooleanOptionalAction, default=None,
-                        help="median-align to the sensor (default: the checkpoint's setting)")
     parser.add_argument("--layout", choices=("folder", *LAYOUTS), default="folder",
                         help="the input's capture layout (see dmzoo.data.layouts); its own intrinsics "
                              "write the PLY files; --depth-scale is for 'folder' only")
@@ -456,24 +494,23 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     parser.add_argument("--extrinsics", default=None, metavar="FILE",
                         help="capture layouts of separate depth and colour cameras (rosbag): the 4x4 "
                              "colour-from-depth transform in metres (.npy or text), or 'identity'")
-    parser.add_argument("-o", "--option", "--layout-option", dest="option", action="append", default=[],
-                        metavar="KEY=VALUE", help="a capture layout option or a reading setting, by name as in verify-data, "
-                             "e.g. -o camera=freiburg2")
-    parser.add_argument("--depth-range", type=float, nargs=2, metavar=("LOW", "HIGH"), default=PLAUSIBLE_DEPTH_M,
-                        help="metres the median input depth of a frame must lie in (default: %(default)s)")
-    parser.add_argument("--no-depth-range", dest="depth_range", action="store_const", const=None,
-                        help="do not check the input depth units")
+    _add_capture_arguments(parser)
+    parser.add_argument("--rerun", nargs="?", const="", metavar="FILE.rrd",
+                        help="also log every frame to a Rerun recording FILE.rrd (open it with `rerun FILE.rrd`), or "
+                             "without FILE to a Rerun Viewer it starts; needs pip install 'dmzoo[viewer]'; see "
+                             "dmzoo.viewer")
     args = parser.parse_args(list(argv))
+    viewer = None
     try:
         settings, layout_options = predict_options(args.option, args.layout)
         vars(args).update(settings)
-        # A checkpoint file can run as its exported graph (runtime); a tag runs as a loaded module.
-        model = args.checkpoint if args.checkpoint else load_module(args.model)
+        viewer = _open_viewer(args.rerun)
+        model = _session_model(args)
         if args.layout == "folder":
             report = predict_folder(model, args.input, args.output, depth_scale=args.depth_scale,
                                     png_scale=args.png_scale, intrinsics=args.intrinsics, device=args.device,
                                     align_median=args.align_median, depth_range=args.depth_range,
-                                    runtime=args.runtime)
+                                    runtime=args.runtime, on_frame=viewer)
         else:
             if args.grid is not None:
                 layout_options["grid"] = args.grid
@@ -483,10 +520,15 @@ def predict_folder_main(argv: Sequence[str]) -> int:
                                   confidence_threshold=args.confidence_threshold, **layout_options)
             report = predict_capture(model, source, args.output, png_scale=args.png_scale,
                                      intrinsics=args.intrinsics, device=args.device, align_median=args.align_median,
-                                     depth_range=args.depth_range, runtime=args.runtime)
+                                     depth_range=args.depth_range, runtime=args.runtime, on_frame=viewer)
     except (ValueError, OSError) as error:
         print(f"dmzoo predict: error: {error}", file=sys.stderr)
         return 2
+    finally:
+        if viewer is not None:
+            viewer.close()
+    if args.rerun:
+        print(f"wrote the Rerun recording {args.rerun} (open it with: rerun {args.rerun})")
     for line in report.missing:
         print(f"missing pair: {line}", file=sys.stderr)
     for line in report.failed:
@@ -498,6 +540,108 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     print(f"wrote {len(report.written)} frame(s) to {args.output}; {len(report.missing)} missing pair(s), "
           f"{len(report.failed)} unreadable")
     return 1 if report.missing or report.failed else 0
+
+
+# ------------------------------------------------------------------------------------ stream
+def stream_main(argv: Sequence[str]) -> int:
+    """``dmzoo stream``: complete frames as a camera or a played-back recording delivers them (see
+    :mod:`dmzoo.stream`); 0 = every delivered frame completed or dropped, 1 = some failed or could
+    not be read, 2 = bad arguments or a source that did not start."""
+    from dmzoo import stream
+    from dmzoo.data.layouts import LAYOUTS, open_capture
+    from dmzoo.data.verify import predict_options
+    from dmzoo.runtimes import CompletionSession
+
+    suffixes = ", ".join(f"{suffix} {name}" for suffix, name in stream.PLAYBACK_LAYOUTS.items())
+    parser = argparse.ArgumentParser(
+        prog="dmzoo stream", description="Complete depth frame by frame as a camera or a recording played at its "
+        "recorded rate delivers it, completing the newest frame and dropping older ones rather than falling "
+        "behind; at the end, one line gives frames delivered, completed and dropped, frames per second and "
+        "latency. Ctrl-C stops.")
+    _add_session_arguments(parser)
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--camera", choices=stream.CAMERAS, help="a live camera (realsense: through pyrealsense2)")
+    source.add_argument("--playback", metavar="FILE", help="a recording that a capture layout reads, played at its "
+                                                           "recorded rate")
+    parser.add_argument("--layout", choices=sorted(LAYOUTS),
+                        help=f"the capture layout of --playback (default by suffix: {suffixes}; a folder needs it)")
+    _add_capture_arguments(parser)
+    parser.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=True,
+                        help="pace --playback at its recorded rate and drop the frames the model cannot keep up "
+                             "with (default); --no-realtime completes every frame as fast as it can (offline)")
+    parser.add_argument("--fps", type=float, default=None,
+                        help="--playback: play N frames per second instead of the recorded times; --camera: the "
+                             "stream rate (default 30)")
+    parser.add_argument("--width", type=int, default=640, help="--camera: stream width in pixels (default 640)")
+    parser.add_argument("--height", type=int, default=480, help="--camera: stream height in pixels (default 480)")
+    parser.add_argument("--serial", help="--camera: the camera's serial number (default: the first connected)")
+    parser.add_argument("--frames", type=int, default=None, help="stop after N frames delivered")
+    parser.add_argument("--out", metavar="DIR", help="folder for each completed frame's <name>_depth.png")
+    parser.add_argument("--png-scale", type=float, default=1000.0,
+                        help="--out: 16-bit PNG units per metre (1000 = millimetres)")
+    parser.add_argument("--ply", action="store_true", help="--out: also <name>.ply point clouds (frames with "
+                                                           "intrinsics)")
+    parser.add_argument("--rerun", nargs="?", const="", metavar="FILE.rrd",
+                        help="log every completed frame to a Rerun recording FILE.rrd, or without FILE to a Rerun "
+                             "Viewer it starts; needs pip install 'dmzoo[viewer]'; see dmzoo.viewer")
+    args = parser.parse_args(list(argv))
+    if args.ply and not args.out:
+        parser.error("--ply writes into the --out folder; pass --out DIR")
+    if args.camera and not args.realtime:
+        parser.error("--no-realtime is for --playback: a live camera does not wait for the model")
+    if args.frames is not None and args.frames < 1:
+        parser.error(f"--frames must be at least 1, got {args.frames}")
+    outputs: list[Any] = []
+    try:
+        if args.camera:
+            if args.option:
+                raise ValueError("-o options are for --playback (a capture layout's options)")
+            frames: Any = stream.RealSenseCamera(args.width, args.height, args.fps or 30, args.serial)
+            size, depth_range = (args.height, args.width), args.depth_range
+        else:
+            layout = stream.playback_layout(args.playback, args.layout)
+            settings, layout_options = predict_options(args.option, layout)
+            depth_range = settings.pop("depth_range", args.depth_range)
+            settings.pop("depth_scale", None)  # the layout knows its depth units
+            capture = open_capture(layout, args.playback, **settings, **layout_options)
+            frames = stream.Playback(capture, realtime=args.realtime, fps=args.fps)
+            size = capture.read(0).depth.shape
+        if args.out:
+            outputs.append(stream.FrameFiles(args.out, args.png_scale, args.ply))
+        viewer = _open_viewer(args.rerun)
+        if viewer is not None:
+            outputs.append(viewer)
+        session = CompletionSession(_session_model(args), args.runtime, args.align_median, args.device)
+
+        def complete(rgb, depth):
+            return session.complete(rgb, depth, depth_range=depth_range)
+
+        def on_frame(frame):
+            for output in outputs:
+                output(frame)
+
+        stream.warm_up(complete, *size)
+        report = stream.run_stream(frames, complete, on_frame, realtime=args.realtime, limit=args.frames)
+    except (ValueError, OSError) as error:
+        print(f"dmzoo stream: error: {error}", file=sys.stderr)
+        return 2
+    finally:
+        for output in outputs:
+            getattr(output, "close", lambda: None)()
+    unreadable = getattr(frames, "unreadable", [])
+    for line in unreadable:
+        print(f"unreadable: {line}", file=sys.stderr)
+    for line in report.failed:
+        print(f"failed: {line}", file=sys.stderr)
+    for output in outputs:
+        if getattr(output, "without_ply", None):
+            print(f"no PLY for {len(output.without_ply)} frame(s): the source gives no intrinsics", file=sys.stderr)
+        if isinstance(output, stream.FrameFiles):
+            print(f"wrote {len(output.written)} frame(s) to {output.out}")
+    if args.rerun:
+        print(f"wrote the Rerun recording {args.rerun} (open it with: rerun {args.rerun})")
+    print(f"{report.line()}; runtime {session.runtime}")
+    return 1 if report.failed or unreadable else 0
 
 
 # ------------------------------------------------------------------------ models
@@ -588,6 +732,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return convert_main(args[1:])
     if args[0] == "predict" and not _is_lightning_predict(args[1:]):
         return predict_folder_main(args[1:])
+    if args[0] == "stream":
+        return stream_main(args[1:])
     try:
         DmzooCLI(args=None if argv is None else args)
     except Exception as error:

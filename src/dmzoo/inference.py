@@ -23,7 +23,7 @@ from __future__ import annotations
 import copy
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,8 +40,8 @@ from dmzoo.models.base import DepthCompletionNet
 from dmzoo.module import DepthCompletionSystem
 from dmzoo.runtimes import CompletionSession, Runtime, resolve_runtime, session_for
 
-__all__ = ["FolderPrediction", "Intrinsics", "complete", "load_module", "predict_capture", "predict_folder",
-           "write_depth_png", "write_color_png", "write_ply"]
+__all__ = ["CompletedFrame", "FolderPrediction", "Intrinsics", "complete", "load_module", "point_cloud",
+           "predict_capture", "predict_folder", "write_depth_png", "write_color_png", "write_ply"]
 
 ModelOrCheckpoint = DepthCompletionSystem | DepthCompletionNet | str | os.PathLike
 #: Maximum depth a 16-bit PNG can hold at scale ``s``: 65535 / s metres.
@@ -254,24 +254,30 @@ def write_color_png(path: str | os.PathLike, depth: np.ndarray, cmap: str = "tur
     return write_atomically(path, lambda handle: image.save(handle, format="PNG"))
 
 
-def write_ply(path: str | os.PathLike, depth: np.ndarray, rgb: np.ndarray, intrinsics: Intrinsics) -> Path:
-    """Write the coloured point cloud of ``depth`` (metres) as binary little-endian PLY (see module doc).
-
-    Pixels without depth (<= 0 or non-finite) are left out.
-    """
+def point_cloud(depth: np.ndarray, rgb: np.ndarray, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """The coloured points of ``depth`` (metres) in the camera frame (see module doc): (N, 3) float32
+    x, y, z metres and (N, 3) uint8 colours, one per pixel with depth (> 0 and finite), row by row."""
     height, width = depth.shape
     v, u = np.mgrid[0:height, 0:width]
     valid = np.isfinite(depth) & (depth > 0)
     z = depth[valid].astype(np.float64)
     x = (u[valid] - intrinsics.cx) * z / intrinsics.fx
     y = (v[valid] - intrinsics.cy) * z / intrinsics.fy
+    return np.stack([x, y, z], axis=1).astype(np.float32), rgb[valid]
+
+
+def write_ply(path: str | os.PathLike, depth: np.ndarray, rgb: np.ndarray, intrinsics: Intrinsics) -> Path:
+    """Write the coloured point cloud of ``depth`` (metres) as binary little-endian PLY (see module doc).
+
+    Pixels without depth (<= 0 or non-finite) are left out.
+    """
+    xyz, colours = point_cloud(depth, rgb, intrinsics)
     vertex = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
-    points = np.empty(z.size, vertex)
-    points["x"], points["y"], points["z"] = x, y, z
-    colours = rgb[valid]
+    points = np.empty(len(xyz), vertex)
+    points["x"], points["y"], points["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
     points["red"], points["green"], points["blue"] = colours[:, 0], colours[:, 1], colours[:, 2]
     header = ("ply\nformat binary_little_endian 1.0\ncomment dmzoo completed depth, metres, camera frame\n"
-              f"element vertex {z.size}\nproperty float x\nproperty float y\nproperty float z\n"
+              f"element vertex {len(xyz)}\nproperty float x\nproperty float y\nproperty float z\n"
               "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
 
     def write(handle) -> None:
@@ -279,6 +285,27 @@ def write_ply(path: str | os.PathLike, depth: np.ndarray, rgb: np.ndarray, intri
         handle.write(points.tobytes())
 
     return write_atomically(path, write)
+
+
+@dataclass
+class CompletedFrame:
+    """One completed frame, as a viewer or another consumer of the predictions takes it: ``rgb`` (H, W, 3)
+    uint8, ``sensor`` and ``completed`` depth (H, W) float32 metres (sensor 0 = missing), the
+    intrinsics of that grid (None where unknown), its ``index`` in the run and the capture ``time``
+    in seconds (None where the source records none)."""
+
+    name: str
+    index: int
+    rgb: np.ndarray
+    sensor: np.ndarray
+    completed: np.ndarray
+    intrinsics: Intrinsics | None
+    time: float | None = None
+
+
+#: What :func:`predict_folder` and :func:`predict_capture` call with each frame they complete
+#: (``dmzoo.viewer.RerunLog`` is one).
+FrameCallback = Callable[[CompletedFrame], None]
 
 
 @dataclass
@@ -299,7 +326,7 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
                    intrinsics: Intrinsics | Sequence[float] | np.ndarray | None = None,
                    device: str | torch.device | None = None, align_median: bool | None = None,
                    cmap: str = "turbo", depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M,
-                   runtime: Runtime | None = None) -> FolderPrediction:
+                   runtime: Runtime | None = None, on_frame: FrameCallback | None = None) -> FolderPrediction:
     """Complete every frame of ``input_dir/rgb`` + ``input_dir/depth`` and write the files of the module doc.
 
     The layout is that of :class:`~dmzoo.data.folder.RGBDFolderDataModule` (stems matched across
@@ -319,6 +346,7 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         intrinsics: of the depth grid, ``(fx, fy, cx, cy)`` or a 3x3 matrix; enables the PLY files.
         device: where to run; the model is copied there once, not moved.
         depth_range, runtime: as in :func:`complete`.
+        on_frame: called with each :class:`CompletedFrame` once its files are written (no time).
     """
     from dmzoo.data.folder import DEPTH_SUFFIXES, RGB_SUFFIXES, index_folder
     from dmzoo.data.io import check_sizes, read_depth_array, read_rgb, require_dir, resize_rgb
@@ -355,15 +383,18 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         except DataError as error:
             report.failed.append(f"{stem}: {error}")
             continue
-        _complete_and_write(session, resize_rgb(rgb, sensor.shape), sensor, stem, out, png_scale, cmap,
-                            camera, f"frame {stem} ({depth_files[stem]})")
+        rgb = resize_rgb(rgb, sensor.shape)
+        depth = _complete_and_write(session, rgb, sensor, stem, out, png_scale, cmap, camera,
+                                    f"frame {stem} ({depth_files[stem]})")
+        if on_frame is not None:
+            on_frame(CompletedFrame(stem, len(report.written), rgb, sensor, depth, camera))
         report.written.append(stem)
     return report
 
 
 def _complete_and_write(session: CompletionSession, rgb: np.ndarray, sensor: np.ndarray, name: str,
-                        out: Path, png_scale: float, cmap: str, camera: Intrinsics | None, what: str) -> None:
-    """Complete one frame and write its depth PNG, colour PNG and (with ``camera``) PLY."""
+                        out: Path, png_scale: float, cmap: str, camera: Intrinsics | None, what: str) -> np.ndarray:
+    """Complete one frame and write its depth PNG, colour PNG and (with ``camera``) PLY; returns the depth."""
     try:
         depth = session.complete(rgb, sensor, depth_range=None)
     except ValueError as error:
@@ -378,20 +409,22 @@ def _complete_and_write(session: CompletionSession, rgb: np.ndarray, sensor: np.
     except OSError as error:
         raise ValueError(f"{target}_*: could not write the output of {what} ({error.strerror or error}); "
                          f"check that {out} is writable and has free space") from error
+    return depth
 
 
 def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSource, output_dir: str | os.PathLike,
                     png_scale: float = 1000.0, intrinsics: Intrinsics | Sequence[float] | np.ndarray | None = None,
                     device: str | torch.device | None = None, align_median: bool | None = None,
                     cmap: str = "turbo", depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M,
-                    runtime: Runtime | None = None) -> FolderPrediction:
+                    runtime: Runtime | None = None, on_frame: FrameCallback | None = None) -> FolderPrediction:
     """Complete every frame of a capture layout (:mod:`dmzoo.data.layouts`) into the files of the module doc.
 
     The PLY files use ``intrinsics`` when given, else the layout's own for each frame. Frames
     the layout could not pair are listed in ``missing``; frames that fail to read, or whose depth
     has no reading or implausible units (``depth_range``, as in :func:`complete`), in ``failed``.
     An empty capture, a non-finite prediction and a file that cannot be written raise
-    ``ValueError`` naming the frame or file.
+    ``ValueError`` naming the frame or file. ``on_frame`` is called with each
+    :class:`CompletedFrame` (with the layout's frame time) once its files are written.
     """
     if not png_scale > 0:
         raise ValueError(f"png_scale must be positive (stored units per metre), got {png_scale}")
@@ -411,7 +444,10 @@ def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSourc
         frame_camera = camera or (Intrinsics.from_any(frame.intrinsics) if frame.intrinsics is not None else None)
         if frame_camera is None:
             report.without_ply.append(frame.name)
-        _complete_and_write(session, frame.rgb, frame.depth, frame.name, out, png_scale, cmap,
-                            frame_camera, f"frame {frame.name}")
+        depth = _complete_and_write(session, frame.rgb, frame.depth, frame.name, out, png_scale, cmap,
+                                    frame_camera, f"frame {frame.name}")
+        if on_frame is not None:
+            on_frame(CompletedFrame(frame.name, len(report.written), frame.rgb, frame.depth, depth, frame_camera,
+                                    source.time(index)))
         report.written.append(frame.name)
     return report

@@ -11,7 +11,8 @@ Colour and depth are paired as the benchmark's ``associate.py`` does: every pair
 closest first, and each timestamp is used once. Intrinsics: ``camera`` (``freiburg1``,
 ``freiburg2``, ``freiburg3``; by default read from the folder name) or ``intrinsics_file``, a
 text file whose first line is ``fx fy cx cy`` (further numbers, e.g. distortion, are ignored)
-or three lines of a 3x3 matrix. No confidence; ``confidence_threshold`` does nothing.
+or three lines of a 3x3 matrix. No confidence; ``confidence_threshold`` does nothing. A frame's
+``time`` is its colour image's timestamp.
 """
 from __future__ import annotations
 
@@ -119,6 +120,8 @@ class _TumFrame:
     name: str
     rgb: Path
     depth: Path
+    time: float
+    """The colour image's timestamp, seconds (the frame's ``time``)."""
 
 
 class TumSource(CaptureSource):
@@ -168,7 +171,7 @@ class TumSource(CaptureSource):
                 problems.append(Problem(os.fspath(path), f"listed in {rgb_list if path == rgb else depth_list} "
                                         "but does not exist"))
             if not missing:
-                frames.append(_TumFrame(rgb.stem, rgb, depth))
+                frames.append(_TumFrame(rgb.stem, rgb, depth, rgb_stamp))
         return frames, problems
 
     def _read(self, entry: _TumFrame) -> NativeFrame:
