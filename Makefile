@@ -9,7 +9,7 @@ STAMP := $(VENV)/.dmzoo-installed
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[test,onnx,openvino,video,promptda,rosbag]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,onnx,openvino,video,promptda,rosbag,viewer]'
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -43,15 +43,16 @@ def test_a_recording_suffix_names_its_layout_or_says_it_is_missing(tmp_path, suf
     if layout in LAYOUTS:
         assert playback_layout(recording) == layout
     else:
-        with pytest.raises(ValueError, match=rf"take{re.escape(suffix.upper())}: {re.escape(suffix.upper())} recordings "
-                                             rf"are read by the capture layout '{layout}', which this dmzoo does not "
-                                             r"have \(its layouts: arkitscenes, .*tum.*\); pass --layout"):
+        suffix = re.escape(suffix.upper())
+        with pytest.raises(ValueError, match=rf"take{suffix}: {suffix} recordings are read by the capture layout "
+                                             rf"'{layout}', which this dmzoo does not have \(its layouts: "
+                                             r"arkitscenes, .*tum\); pass --layout"):
             playback_layout(recording)
 
 
 def test_a_folder_or_an_unknown_suffix_asks_for_the_layout(tmp_path):
     with pytest.raises(ValueError, match=r"is a folder: name the capture layout that reads it with --layout "
-                                         r"\(arkitscenes, redwood, scannet_sens, stray, tum"):
+                                         r"\(arkitscenes, redwood, .*tum\)"):
         playback_layout(tmp_path)
     with pytest.raises(ValueError, match=r"take.xyz: cannot tell its capture layout from the suffix '.xyz' \(known: "
                                          r"\.bag \(realsense\), .*\); pass --layout"):
@@ -168,18 +169,18 @@ def test_the_report_line_gives_counts_rate_and_latency_percentiles():
 
 # ------------------------------------------------------------------------------------ the CLI
 def test_stream_plays_a_capture_and_writes_what_the_session_completes(tmp_path, checkpoint, capsys):
-    capture = F.write_tum(tmp_path, frames=4)
+    capture = F.write_tum(tmp_path, frames=3)
     out = tmp_path / "out"
     assert main(["stream", "--checkpoint", str(checkpoint), "--playback", str(capture.root), "--layout", "tum",
                  "--no-realtime", "--out", str(out), "--ply"]) == 0
     printed = capsys.readouterr().out
     line = LINE.search(printed)
     assert line and line["mode"] == "no-realtime: every frame completed", printed
-    assert (int(line["delivered"]), int(line["completed"]), int(line["dropped"]), int(line["failed"])) == (4, 4, 0, 0)
+    assert (int(line["delivered"]), int(line["completed"]), int(line["dropped"]), int(line["failed"])) == (3, 3, 0, 0)
     fps, seconds = float(line["fps"]), float(line["seconds"])  # printed to 0.01
-    assert 4 / (seconds + 0.005) - 0.005 <= fps <= 4 / (seconds - 0.005) + 0.005
+    assert 3 / (seconds + 0.005) - 0.005 <= fps <= 3 / (seconds - 0.005) + 0.005
     assert float(line["median"]) <= float(line["p95"])
-    assert f"wrote 4 frame(s) to {out}" in printed
+    assert f"wrote 3 frame(s) to {out}" in printed
     session = CompletionSession(checkpoint, "torch")
     source = open_capture("tum", capture.root)
     for i, name in enumerate(capture.names):
@@ -204,6 +205,17 @@ def test_stream_in_realtime_counts_every_frame_it_was_given(tmp_path, checkpoint
     written = sorted(path.name.removesuffix("_depth.png") for path in out.iterdir())
     assert len(written) == completed and set(written) <= set(capture.names)
     assert capture.names[-1] in written  # the newest frame is never dropped
+
+
+def test_stream_plays_a_ros2_bag_by_its_suffix(tmp_path, checkpoint, capsys):
+    pytest.importorskip("rosbags")
+    from fixtures import rosbags as R
+
+    R.write_bag(tmp_path / "take", "mcap", frames=3)
+    assert main(["stream", "--checkpoint", str(checkpoint), "--playback", str(tmp_path / "take" / "take.mcap"),
+                 "--no-realtime", "--frames", "2"]) == 0
+    line = LINE.search(capsys.readouterr().out)
+    assert (int(line["delivered"]), int(line["completed"]), int(line["dropped"])) == (2, 2, 0)
 
 
 @pytest.mark.parametrize("arguments, message", [

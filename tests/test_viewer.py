@@ -82,7 +82,8 @@ def test_predict_logs_each_frame_in_3d_and_rerun_reads_it_back(tmp_path, checkpo
         for entity, expected in (("sensor_depth", frame.depth), ("completed_depth", completed)):
             columns = logged[f"/world/camera/{entity}"]
             assert columns["DepthImage:meter"][i] == [1.0]
-            assert (columns["DepthImage:format"][i][0]["width"], columns["DepthImage:format"][i][0]["height"]) == (64, 48)
+            size = columns["DepthImage:format"][i][0]
+            assert (size["width"], size["height"]) == (64, 48)
             values = np.frombuffer(bytes(columns["DepthImage:buffer"][i][0]), np.float32).reshape(48, 64)
             np.testing.assert_array_equal(values, expected)
         # The completed depth logged is the one written: the PNG holds it in millimetres.
@@ -173,5 +174,6 @@ def test_the_installed_viewer_program_keeps_no_analytics_in_dmzoos_environment(t
 
     assert files_written(viewer_environment, tmp_path / "dmzoo") == []
     written = files_written(dict, tmp_path / "plain")
-    assert "config/rerun/analytics.json" in written and any(path.startswith("data/rerun/analytics/") for path in written)
+    assert "config/rerun/analytics.json" in written
+    assert any(path.startswith("data/rerun/analytics/") for path in written)
 

@@ -19,8 +19,9 @@ without pacing and the producer waits for the consumer, so every frame is comple
 The report (:class:`StreamReport`) counts frames delivered, completed, dropped and failed, the
 frames per second completed (from the first frame's arrival to the last frame's end), and the
 latency from a frame's arrival in the buffer to its completed depth (median and 95th percentile,
-linear interpolation). One frame of the stream's size is completed before the source starts
-(:func:`warm_up`), so the runtime's one-off set-up (the export, under ``auto``) is not counted.
+linear interpolation). ``dmzoo stream`` completes one frame of the stream's size before the
+source starts (:func:`warm_up`), so the runtime's one-off set-up (the export, under ``auto``) is
+not counted.
 """
 from __future__ import annotations
 
