@@ -38,7 +38,7 @@ Other subcommands::
     dmzoo recipe mp3d_table [--data-root ...]           # a paper recipe (see dmzoo.recipes)
     dmzoo predict --model dm_lrn_b4.mp3d | --checkpoint run.ckpt --input <folder with rgb/ depth/> --output <folder>
                   [--intrinsics FX FY CX CY] [--depth-scale 1000] [--png-scale 1000]
-                  [--layout tum|redwood|stray|arkitscenes|scannet_sens] [--stride K]
+                  [--layout tum|redwood|stray|arkitscenes|scannet_sens|realsense] [--stride K]
                   [--confidence-threshold C] [--grid depth|rgb] [-o KEY=VALUE ...]
                   [--runtime auto|torch|onnxruntime|openvino]
 
@@ -450,8 +450,9 @@ def predict_folder_main(argv: Sequence[str]) -> int:
     parser.add_argument("--stride", type=int, default=1, help="capture layouts: every k-th frame")
     parser.add_argument("--confidence-threshold", type=int, default=None,
                         help="capture layouts: readings below this confidence count as missing")
-    parser.add_argument("--grid", choices=("depth", "rgb"), default="depth",
-                        help="capture layouts: colour onto the depth grid, or depth onto the colour grid")
+    parser.add_argument("--grid", choices=("depth", "rgb"), default=None,
+                        help="capture layouts: colour onto the depth grid, or depth onto the colour grid "
+                             "(default: the layout's; rgb for realsense, as rs.align to colour, else depth)")
     parser.add_argument("-o", "--option", "--layout-option", dest="option", action="append", default=[],
                         metavar="KEY=VALUE", help="a capture layout option or a reading setting, by name as in verify-data, "
                              "e.g. -o camera=freiburg2")

@@ -478,6 +478,11 @@ class DepthDataModule(L.LightningDataModule):
     needs_root: ClassVar[bool] = True
     """False for data shipped with a package (the embedded sample): ``root`` is then None."""
 
+    def _require_root(self, root: str | os.PathLike | None) -> Path:
+        """``root`` as a Path: an existing folder (a DataModule that also reads one-file recordings
+        overrides this)."""
+        return require_dir(root, f"{self.dataset_name} root", f"pass the folder that holds the {self.dataset_name} data")
+
     def __init__(self, root: str | os.PathLike | None, *, input_mode: InputMode = "sensor",
                  eval_input_mode: InputMode | None = None, emulator: str | Emulator = "felzenszwalb",
                  emulator_kwargs: Mapping[str, Any] | None = None,
@@ -496,8 +501,7 @@ class DepthDataModule(L.LightningDataModule):
             augment = AugmentationConfig(**augment)
         if isinstance(augment, AugmentationConfig):
             self.hparams["augment"] = dataclasses.asdict(augment)
-        self.root = require_dir(root, f"{self.dataset_name} root",
-                                f"pass the folder that holds the {self.dataset_name} data") if self.needs_root else None
+        self.root = self._require_root(root) if self.needs_root else None
         self.input_mode = check_input_mode(input_mode)
         self.eval_input_mode = check_input_mode(eval_input_mode or input_mode, "eval_input_mode")
         if callable(emulator) and emulator_kwargs:

@@ -16,7 +16,8 @@ Without ``gt/`` the DataModule trains with the paper's strategy: input = emulate
 from the real depth, target = the real depth. This is the fine-tuning path for custom data.
 
 ``layout`` reads a recorder's own capture folder instead (``tum``, ``redwood``, ``stray``,
-``arkitscenes``, ``scannet_sens``; see :mod:`dmzoo.data.layouts`), without ground truth.
+``arkitscenes``, ``scannet_sens``, ``realsense``; see :mod:`dmzoo.data.layouts`), without ground
+truth; ``root`` is then the capture folder, or the recording file of a one-file layout (a ``.bag``).
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from typing import Any
 
 from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split, holdout_indices
 from dmzoo.data.io import DataError, require_dir
-from dmzoo.data.layouts import open_capture, split_capture
+from dmzoo.data.layouts import LAYOUTS, CaptureSource, open_capture, split_capture
 from dmzoo.data.layouts.base import Grid
 from dmzoo.data.registry import register_datamodule
 
@@ -75,7 +76,8 @@ class RGBDFolderDataModule(DepthDataModule):
         confidence_threshold: capture layouts with confidence maps: readings below it count as
             missing, in the input and in the training target; None = the layout's default.
         grid: capture layouts: ``"depth"`` puts colour onto the depth grid, ``"rgb"`` depth onto
-            the colour grid (nearest, never blending depths).
+            the colour grid (nearest, never blending depths); None: the layout's own default
+            (``"depth"``; ``"rgb"`` for ``realsense``).
         layout_options: further arguments of the layout's reader (e.g. ``{"camera": "freiburg2"}``
             for ``tum``).
         **kwargs: shared options of :class:`~dmzoo.data.base.DepthDataModule`.
@@ -87,16 +89,17 @@ class RGBDFolderDataModule(DepthDataModule):
     def __init__(self, root: str | os.PathLike, *, depth_scale: float | None = None, gt_scale: float | None = None,
                  image_size: tuple[int, int] | None = None, resize_rgb_to_depth: bool = False,
                  val_fraction: float = 0.1, input_mode: str | None = None, layout: str = "folder",
-                 stride: int = 1, confidence_threshold: int | None = None, grid: Grid = "depth",
+                 stride: int = 1, confidence_threshold: int | None = None, grid: Grid | None = None,
                  layout_options: dict[str, Any] | None = None, **kwargs: Any) -> None:
-        root_path = require_dir(root, f"{self.dataset_name} root",
-                                "pass the folder holding rgb/ and depth/")
         if int(stride) < 1:
             raise ValueError(f"stride must be >= 1 (keep every stride-th frame), got {stride}")
         self.stride = int(stride)
         self.capture = None if layout == "folder" else open_capture(
-            layout, root_path, stride=stride, confidence_threshold=confidence_threshold, grid=grid,
-            image_size=image_size, **(layout_options or {}))
+            layout, root if LAYOUTS.get(layout, CaptureSource).recording_file else require_dir(
+                root, f"{self.dataset_name} root", "pass the capture folder"), stride=stride,
+            confidence_threshold=confidence_threshold, grid=grid, image_size=image_size, **(layout_options or {}))
+        root_path = self.capture.root if self.capture is not None else require_dir(
+            root, f"{self.dataset_name} root", "pass the folder holding rgb/ and depth/")
         self.has_gt = self.capture is None and (root_path / "gt").is_dir()
         super().__init__(root, input_mode=input_mode or ("sensor" if self.has_gt else "emulate_from_sensor"),
                          **kwargs)
@@ -110,6 +113,10 @@ class RGBDFolderDataModule(DepthDataModule):
         self.resize_rgb_to_depth = bool(resize_rgb_to_depth)
         self.val_fraction = float(val_fraction)
         self._check_modes_possible(has_sensor=True, has_gt=self.has_gt)
+
+    def _require_root(self, root: str | os.PathLike | None) -> Path:
+        """A capture layout's root as its reader resolved it (a recording may be one file)."""
+        return self.capture.root if self.capture is not None else super()._require_root(root)
 
     def _split_stems(self, split: str, stems: list[str]) -> list[str]:
         if split == "predict":

@@ -13,7 +13,10 @@ layout             what                                                 confiden
 ``stray``          Stray Scanner: rgb.mp4, depth/ mm, confidence/        1 (drops low)
 ``arkitscenes``    ARKitScenes lowres_wide/, lowres_depth/, confidence/  1 (drops low)
 ``scannet_sens``   ScanNet .sens files read directly                     none in the data
+``realsense``      Intel RealSense SDK .bag (ROS 1), rs.align to colour  none in the data
 =================  ===================================================  =====================
+
+One-file recordings (``realsense``) take the file itself as the root, or a folder holding it.
 """
 from __future__ import annotations
 
@@ -23,6 +26,7 @@ from typing import Any
 from dmzoo.data.base import Discovery, holdout_indices
 from dmzoo.data.layouts.arkitscenes import ArkitScenesSource
 from dmzoo.data.layouts.base import CaptureFrame, CaptureSource, SubsetSource
+from dmzoo.data.layouts.realsense import RealSenseSource
 from dmzoo.data.layouts.redwood import RedwoodSource
 from dmzoo.data.layouts.scannet_sens import ScanNetSensSource
 from dmzoo.data.layouts.stray import StraySource
@@ -32,7 +36,7 @@ __all__ = ["LAYOUTS", "CaptureFrame", "CaptureSource", "open_capture", "split_ca
 
 LAYOUTS: dict[str, type[CaptureSource]] = {
     source.layout: source for source in (TumSource, RedwoodSource, StraySource, ArkitScenesSource,
-                                         ScanNetSensSource)
+                                         ScanNetSensSource, RealSenseSource)
 }
 
 

@@ -72,9 +72,9 @@ class CaptureSource(FrameSource):
         stride: keep every ``stride``-th frame of the capture (consecutive frames are near-duplicates).
         confidence_threshold: depth pixels whose confidence is below it become 0 (missing);
             None = the layout's ``default_confidence_threshold``; 0 keeps every reading.
-        grid: ``"depth"`` puts colour onto the depth grid (area averaging; the default: no depth
-            pixel is duplicated) or ``"rgb"`` puts depth onto the colour grid (centre-nearest, so
-            depths never blend across edges).
+        grid: ``"depth"`` puts colour onto the depth grid (area averaging: no depth pixel is
+            duplicated) or ``"rgb"`` puts depth onto the colour grid (centre-nearest, so depths never
+            blend across edges); None: the layout's ``default_grid`` (``"depth"`` unless it says).
         image_size: (H, W) to resize the aligned frame to afterwards, or None.
     """
 
@@ -83,11 +83,13 @@ class CaptureSource(FrameSource):
     recording_file: ClassVar[bool] = False
     """True for layouts whose recording is one file (a ``.bag``, an ``.mkv``): the root may be that
     file, or a folder holding it."""
+    default_grid: ClassVar[Grid] = "depth"
+    """The grid of ``grid=None``: where the recorder's own tools usually put the frames."""
     has_sensor = True
     has_gt = False
 
     def __init__(self, root: str | os.PathLike, *, stride: int = 1, confidence_threshold: int | None = None,
-                 grid: Grid = "depth", image_size: tuple[int, int] | None = None) -> None:
+                 grid: Grid | None = None, image_size: tuple[int, int] | None = None) -> None:
         if self.recording_file:
             self.root = Path(root)
             if not self.root.exists():
@@ -97,6 +99,7 @@ class CaptureSource(FrameSource):
             self.root = require_dir(root, f"{self.layout} capture folder", "pass the folder the recorder wrote")
         if int(stride) < 1:
             raise ValueError(f"stride must be >= 1 (keep every stride-th frame), got {stride}")
+        grid = self.default_grid if grid is None else grid
         if grid not in GRIDS:
             raise ValueError(f"grid must be 'depth' (colour onto the depth grid) or 'rgb' (depth onto the "
                              f"colour grid), got {grid!r}")

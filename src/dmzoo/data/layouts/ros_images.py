@@ -26,10 +26,13 @@ encoding                       bytes per pixel              array returned
 ``32FC1``                      4                            (H, W) float32
 =============================  ===========================  =============================
 
-YUV 4:2:2 becomes RGB by the integer BT.601 studio-swing rule of librealsense's own
-conversion (``unpack_yuy2``, its plain C++ version): with ``c = Y - 16``, ``d = U - 128``,
-``e = V - 128``, ``R = (298c + 409e + 128) >> 8``, ``G = (298c - 100d - 208e + 128) >> 8``,
-``B = (298c + 516d + 128) >> 8``, each clamped to 0..255.
+YUV 4:2:2 becomes RGB by BT.601 studio swing in integers, exactly as librealsense's
+``rs.yuy_decoder`` does in the x86-64 SDK (its SSSE3 ``unpack_yuy2``, checked against
+pyrealsense2 2.59): with ``c = Y - 16``, ``d = U - 128``, ``e = V - 128`` and ``f(x) = floor(x / 256)``,
+``R = f(298c) + f(409e)``, ``G = f(298c) - f(100d) - f(208e)``, ``B = f(298c) + f(516d)``, each
+clamped to 0..255. (librealsense's plain C++ version rounds the sum once instead,
+``(298c + 409e + 128) >> 8``, and differs by up to 2 levels; OpenCV's ``COLOR_YUV2RGB_YUYV`` by
+up to 20.)
 """
 from __future__ import annotations
 
@@ -195,8 +198,8 @@ def image_array(encoding: str, height: int, width: int, step: int, data: bytes |
 def _yuv422_to_rgb(pixels: np.ndarray, luma_first: bool) -> np.ndarray:
     """(H, W, 2) YUYV (``luma_first``) or UYVY bytes -> (H, W, 3) RGB by librealsense's integer rule."""
     luma, chroma = (pixels[..., 0], pixels[..., 1]) if luma_first else (pixels[..., 1], pixels[..., 0])
-    c = luma.astype(np.int32) - 16
+    c = (luma.astype(np.int32) - 16) * 298 >> 8
     d = np.repeat(chroma[:, 0::2].astype(np.int32) - 128, 2, axis=1)  # U is the chroma byte of even pixels
     e = np.repeat(chroma[:, 1::2].astype(np.int32) - 128, 2, axis=1)  # V that of odd ones
-    rgb = np.stack([298 * c + 409 * e + 128, 298 * c - 100 * d - 208 * e + 128, 298 * c + 516 * d + 128], axis=-1)
-    return np.clip(rgb >> 8, 0, 255).astype(np.uint8)
+    rgb = np.stack([c + (409 * e >> 8), c - (100 * d >> 8) - (208 * e >> 8), c + (516 * d >> 8)], axis=-1)
+    return np.clip(rgb, 0, 255).astype(np.uint8)
