@@ -66,7 +66,8 @@ def test_the_real_d435_recording_reads_as_the_sdk_plays_and_aligns_it(reference)
             reference[f"{prefix}_intrinsics"].tolist()
         assert camera.model == MODEL_NAMES[str(reference[f"{prefix}_model"])]
         assert list(camera.coeffs) == reference[f"{prefix}_coeffs"].tolist()
-    assert np.array_equal(native.T_rgb_from_depth, sdk_transform(reference["real_rotation"], reference["real_translation"]))
+    assert np.array_equal(native.T_rgb_from_depth,
+                          sdk_transform(reference["real_rotation"], reference["real_translation"]))
     frame = source.read(1)  # default grid "rgb": rs.align(rs.stream.color)
     aligned = reference["real_aligned"].astype(np.float32) * np.float32(scale)
     assert frame.depth.shape == (480, 640) and frame.rgb.shape == (480, 640, 3)
@@ -98,6 +99,15 @@ def test_each_distortion_model_and_grid_ratio_aligns_as_the_sdk_does(tmp_path, r
     assert np.array_equal(source.read(0).depth, expected)
 
 
+def test_alignment_in_blocks_fills_the_same_pixels(tmp_path, reference, monkeypatch):
+    from dmzoo.data import realsense_align
+
+    source = open_capture("realsense", write_reference_case("modified_brown_conrady", tmp_path / "m.bag"))
+    monkeypatch.setattr(realsense_align, "_BLOCK", 7)  # hundreds of blocks of a few depth pixels each
+    expected = reference["modified_brown_conrady_aligned"].astype(np.float32) * np.float32(0.001)
+    assert np.array_equal(source.read(0).depth, expected)
+
+
 def test_yuyv_colour_decodes_as_the_sdk_decoder_does(tmp_path, reference):
     pixels = yuyv_test_image((48, 64))
     path = write_realsense_bag(tmp_path / "yuyv.bag", [probe_depth_units(0, (48, 64))], [pixels],
@@ -120,7 +130,8 @@ def test_bgr_and_alpha_colour_encodings_give_rgb(tmp_path, encoding):
     assert np.array_equal(open_capture("realsense", path).read(0).rgb, rgb)
 
 
-@pytest.mark.parametrize(("version", "units", "compression"), [(2, 0.001, "bz2"), (3, 0.0001, None), (4, 0.0001, "lz4")])
+@pytest.mark.parametrize(("version", "units", "compression"),
+                         [(2, 0.001, "bz2"), (3, 0.0001, None), (4, 0.0001, "lz4")])
 def test_depth_units_of_each_file_version_and_chunk_compression(tmp_path, version, units, compression):
     depth = probe_depth_units(0, (48, 64))
     path = write_realsense_bag(tmp_path / "v.bag", [depth], [flat_rgb(0, (48, 64))], file_version=version,

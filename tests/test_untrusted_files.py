@@ -585,3 +585,15 @@ def test_labeled_mat_whose_variable_is_not_an_array_names_the_file(tmp_path):
             labeled.count()
     finally:
         labeled.handle().close()
+
+
+def test_realsense_focal_length_that_float32_cannot_hold_names_the_camera_info(tmp_path):
+    """fuzz/realsense_bag: camera_info's fx was 5.4e-308, positive as float64 and 0 in the float32 the
+    SDK keeps, so the field of view was 0 and a division by it raised ZeroDivisionError."""
+    from dmzoo.data.layouts.realsense import RealSenseSource
+
+    path = tmp_path / "recording.bag"
+    path.write_bytes((FUZZ_FINDINGS / "realsense_bag" / "camera-info-fx-below-float32.bag").read_bytes())
+    with pytest.raises(DataError, match=rf"^{path} /device_0/sensor_0/Depth_0/info/camera_info: K \(float32, as the "
+                                        r"SDK keeps it\) has focal lengths fx=0, fy=9.76079; they must be positive"):
+        RealSenseSource(path, max_time_difference=1.0).read(0)

@@ -481,7 +481,8 @@ class DepthDataModule(L.LightningDataModule):
     def _require_root(self, root: str | os.PathLike | None) -> Path:
         """``root`` as a Path: an existing folder (a DataModule that also reads one-file recordings
         overrides this)."""
-        return require_dir(root, f"{self.dataset_name} root", f"pass the folder that holds the {self.dataset_name} data")
+        return require_dir(root, f"{self.dataset_name} root",
+                           f"pass the folder that holds the {self.dataset_name} data")
 
     def __init__(self, root: str | os.PathLike | None, *, input_mode: InputMode = "sensor",
                  eval_input_mode: InputMode | None = None, emulator: str | Emulator = "felzenszwalb",

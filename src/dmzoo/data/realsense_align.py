@@ -41,6 +41,8 @@ MODELS = ("None", "Modified Brown Conrady", "Inverse Brown Conrady", "Brown Conr
 MAX_FOOTPRINT = 64
 """The most colour pixels (per side) one depth pixel may fill; larger footprints are left out."""
 _F32 = np.float32
+_BLOCK = 1 << 22
+"""Colour pixels filled per step (bounds the index arrays' memory)."""
 
 
 @dataclass(frozen=True)
@@ -114,7 +116,8 @@ def _to_color(depth: np.ndarray, x: np.ndarray, y: np.ndarray, transform: np.nda
     """Points at ``depth`` along rays (x, y) moved into the colour camera, summed in the SDK's order."""
     R, t = transform[:3, :3].astype(_F32), transform[:3, 3].astype(_F32)
     px, py = depth * x, depth * y
-    return tuple(R[i, 0] * px + (R[i, 1] * py + (R[i, 2] * depth + t[i])) for i in range(3))  # type: ignore[return-value]
+    X, Y, Z = (R[i, 0] * px + (R[i, 1] * py + (R[i, 2] * depth + t[i])) for i in range(3))
+    return X, Y, Z
 
 
 def project(X: np.ndarray, Y: np.ndarray, Z: np.ndarray, camera: Camera, distort: bool = True
@@ -179,10 +182,15 @@ def align_depth_to_color(depth: np.ndarray, depth_camera: Camera, color_camera: 
     keep = (across > 0) & (down > 0) & (across <= MAX_FOOTPRINT) & (down <= MAX_FOOTPRINT)
     x0, y0, across, down, values = x0[keep], y0[keep], across[keep], down[keep], values[keep]
     nearest = np.full(height * width, np.inf, _F32)
-    for dy in range(int(down.max(initial=0))):
-        for dx in range(int(across.max(initial=0))):
-            inside = (down > dy) & (across > dx)
-            np.minimum.at(nearest, (y0[inside] + dy) * width + x0[inside] + dx, values[inside])
+    counts = across * down
+    ends = np.cumsum(counts)
+    cuts = np.searchsorted(ends, np.arange(1, int(ends[-1]) // _BLOCK + 1) * _BLOCK, side="right") if ends.size else []
+    for first, last in zip([0, *cuts], [*cuts, counts.size]):  # blocks of at most _BLOCK colour pixels
+        count = counts[first:last]
+        owner = np.repeat(np.arange(first, last), count)
+        offset = np.arange(owner.size) - np.repeat(np.cumsum(count) - count, count)
+        target = (y0[owner] + offset // across[owner]) * width + x0[owner] + offset % across[owner]
+        np.minimum.at(nearest, target, values[owner])
     nearest[np.isinf(nearest)] = 0
     return nearest.reshape(height, width)
 

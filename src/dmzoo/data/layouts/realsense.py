@@ -34,9 +34,10 @@ exactly as ``rs.align(rs.stream.color)`` does (:mod:`dmzoo.data.realsense_align`
 RealSense setup for colour-guided completion, and every colour pixel keeps its colour);
 ``grid="depth"`` resamples colour onto the depth grid instead. No confidence.
 
-Indexing reads every image message's header (seq and stamp) and no pixels; each frame's sizes
-are checked against ``max_pixels`` and against its bytes before anything is allocated, and each
-chunk decompresses to at most what ``max_pixels`` allows (:mod:`~dmzoo.data.layouts.ros1_bag`).
+Indexing reads the header (seq and stamp) of every image message and decodes no pixels; reading a
+frame checks its sizes against ``max_pixels``, its camera_info and its bytes before decoding, and
+each chunk decompresses to at most what ``max_pixels`` allows (:mod:`~dmzoo.data.layouts.ros1_bag`),
+so a crafted file cannot make the reader allocate more than one real frame.
 """
 from __future__ import annotations
 
@@ -194,17 +195,16 @@ class RealSenseSource(CaptureSource):
         self._streams = {kind: self._stream(bag, by_topic, images[kind][0]) for kind in ("Depth", "Color")}
         depth_stream, color_stream = self._streams["Depth"], self._streams["Color"]
         if depth_stream.reference != color_stream.reference:
-            raise DataError(f"{self.path}: the depth and colour tf belong to different references ({depth_stream.topic} "
-                            f"tf/{depth_stream.reference}, {color_stream.topic} tf/{color_stream.reference}); the "
-                            "recording gives no transform between them")
+            raise DataError(f"{self.path}: the depth and colour tf belong to different references "
+                            f"({depth_stream.topic} tf/{depth_stream.reference}, {color_stream.topic} "
+                            f"tf/{color_stream.reference}); the recording gives no transform between them")
         units = self._option_units(bag, images["Depth"][0].topic)
-        depth_messages, problems = self._headers(bag, images["Depth"][0], "depth")
-        color_messages, color_problems = self._headers(bag, images["Color"][0], "colour")
-        for messages, stream, what in ((depth_messages, depth_stream, "depth"), (color_messages, color_stream, "colour")):
-            if not messages:
+        messages, problems = self._headers(bag, {"depth": images["Depth"][0], "colour": images["Color"][0]})
+        for what, stream in (("depth", depth_stream), ("colour", color_stream)):
+            if not messages[what]:
                 raise DataError(f"{self.path}: the {what} stream {stream.topic} holds no frame that can be read")
-        frames, pairing_problems = self._pair(depth_messages, color_messages, units)
-        return frames, problems + color_problems + pairing_problems
+        frames, pairing_problems = self._pair(messages["depth"], messages["colour"], units)
+        return frames, problems + pairing_problems
 
     def _check_file_version(self, bag: Ros1Bag, by_topic: dict[str, Any]) -> None:
         connection = by_topic.get("/file_version")
@@ -246,22 +246,23 @@ class RealSenseSource(CaptureSource):
     def _camera(self, bag: Ros1Bag, connection: Any) -> Camera:
         where = f"{self.path} {connection.topic}"
         cursor = Ros1Cursor(self._only_message(bag, connection), where)
-        cursor.uint32("header.seq"), cursor.time("header.stamp"), cursor.string("header.frame_id")
+        cursor.header()
         height, width = cursor.uint32("height"), cursor.uint32("width")
         model = cursor.string("distortion_model")
         coeffs = cursor.float64s(cursor.uint32("the length of D"), "D")
         K = cursor.float64s(9, "K").reshape(3, 3)
         check_image_size(where, width, height, self.max_pixels)
-        check_intrinsics(K, where, "K")
+        with np.errstate(over="ignore"):  # the SDK keeps float32: a value beyond its range is inf, refused below
+            fx, fy, ppx, ppy = K[[0, 1, 0, 1], [0, 1, 2, 2]].astype(np.float32)
+            five = np.zeros(5, np.float32)
+            five[:min(5, coeffs.size)] = coeffs[:5]
+        check_intrinsics(np.array([[fx, 0, ppx], [0, fy, ppy], [0, 0, 1]]), where, "K (float32, as the SDK keeps it)")
         if model not in MODELS:
             raise DataError(f"{where}: distortion model {model!r} is not one of a RealSense depth or colour "
                             f"stream ({', '.join(MODELS)}); dmzoo cannot register it")
-        if not np.isfinite(coeffs).all():
-            raise DataError(f"{where}: distortion coefficients D hold NaN or inf: {coeffs.tolist()}")
-        five = np.zeros(5, np.float32)
-        five[:min(5, coeffs.size)] = coeffs[:5]
-        return Camera(width, height, float(np.float32(K[0, 0])), float(np.float32(K[1, 1])),
-                      float(np.float32(K[0, 2])), float(np.float32(K[1, 2])), model,
+        if not np.isfinite(five).all():
+            raise DataError(f"{where}: distortion coefficients D hold NaN or inf (as float32): {coeffs.tolist()}")
+        return Camera(width, height, float(fx), float(fy), float(ppx), float(ppy), model,
                       tuple(float(c) for c in five))  # type: ignore[arg-type]
 
     def _tf(self, bag: Ros1Bag, connection: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -269,10 +270,12 @@ class RealSenseSource(CaptureSource):
         cursor = Ros1Cursor(self._only_message(bag, connection), where)
         translation, quaternion = cursor.float64s(3, "translation"), cursor.float64s(4, "rotation")
         norm = float(np.linalg.norm(quaternion))
-        if not (np.isfinite(translation).all() and abs(norm - 1) < 1e-3):
-            raise DataError(f"{where}: the transform is not rigid (translation {translation.tolist()}, quaternion "
+        with np.errstate(over="ignore"):
+            metres = translation.astype(np.float32)
+        if not (np.isfinite(metres).all() and abs(norm - 1) < 1e-3):
+            raise DataError(f"{where}: the transform is not rigid (translation {translation.tolist()} m, quaternion "
                             f"{quaternion.tolist()} of norm {norm:g}); the recording is corrupt")
-        return rotation_from_quaternion(*quaternion), translation.astype(np.float32)
+        return rotation_from_quaternion(*quaternion), metres
 
     def _option_units(self, bag: Ros1Bag, depth_topic: str) -> list[tuple[int, float]]:
         """(bag time, value) of the depth sensor's Depth Units option, in time order."""
@@ -297,19 +300,21 @@ class RealSenseSource(CaptureSource):
             values.append((time_ns, value))
         return values
 
-    def _headers(self, bag: Ros1Bag, connection: Any, what: str) -> tuple[list[_Message], list[Problem]]:
-        """Seq and stamp of every image of ``connection``; an image whose header does not parse is a problem."""
-        messages, problems, ordinals = [], [], {}
-        for _, time_ns, raw in bag.messages([connection]):
-            ordinal = ordinals[time_ns] = ordinals.get(time_ns, -1) + 1
-            cursor = Ros1Cursor(raw, f"{self.path} {what} image at bag time {time_ns} ns")
+    def _headers(self, bag: Ros1Bag, connections: dict[str, Any]) -> tuple[dict[str, list[_Message]], list[Problem]]:
+        """Seq and stamp of every image of the streams ``connections`` (what -> connection), in one pass
+        over the bag; an image whose header does not parse is a problem."""
+        what = {connection.id: name for name, connection in connections.items()}
+        messages: dict[str, list[_Message]] = {name: [] for name in connections}
+        problems, ordinals = [], {}
+        for connection, time_ns, raw in bag.messages(list(connections.values())):
+            ordinal = ordinals[connection.id, time_ns] = ordinals.get((connection.id, time_ns), -1) + 1
+            cursor = Ros1Cursor(raw, f"{self.path} {what[connection.id]} image at bag time {time_ns} ns")
             try:
-                seq = cursor.uint32("header.seq")
-                sec, nsec = cursor.time("header.stamp")
+                seq, stamp, _ = cursor.header()
             except DataError as error:
                 problems.append(Problem("", str(error)))
                 continue
-            messages.append(_Message(connection.id, time_ns, ordinal, seq, sec + nsec * 1e-9))
+            messages[what[connection.id]].append(_Message(connection.id, time_ns, ordinal, seq, stamp))
         return messages, problems
 
     def _tolerance(self) -> float:

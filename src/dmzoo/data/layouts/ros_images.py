@@ -95,6 +95,12 @@ class Ros1Cursor:
         """A length-prefixed ``uint8[]`` (no copy)."""
         return self.take(self.uint32(f"the length of {field}"), field)
 
+    def header(self, field: str = "header") -> tuple[int, float, str]:
+        """A ``std_msgs/Header``: (seq, stamp in seconds, frame_id)."""
+        seq = self.uint32(f"{field}.seq")
+        sec, nsec = self.time(f"{field}.stamp")
+        return seq, sec + nsec / 1e9, self.string(f"{field}.frame_id")
+
     def string(self, field: str) -> str:
         raw = self.blob(field)
         try:
@@ -127,16 +133,14 @@ class RosImage:
 def read_ros1_image(raw: bytes | memoryview, where: str, max_pixels: int | None = None) -> RosImage:
     """Parse one ROS 1 serialised Image and check its sizes (:func:`check_image`) without decoding it."""
     cursor = Ros1Cursor(raw, where)
-    seq = cursor.uint32("header.seq")
-    sec, nsec = cursor.time("header.stamp")
-    frame_id = cursor.string("header.frame_id")
+    seq, stamp, frame_id = cursor.header()
     height, width = cursor.uint32("height"), cursor.uint32("width")
     encoding = cursor.string("encoding")
     is_bigendian, step = cursor.uint8("is_bigendian"), cursor.uint32("step")
     check_image(encoding, height, width, step, None, where, max_pixels)
     data = cursor.blob("data")
     check_image(encoding, height, width, step, len(data), where, max_pixels)
-    return RosImage(seq, sec + nsec * 1e-9, frame_id, height, width, encoding, is_bigendian, step, data,
+    return RosImage(seq, stamp, frame_id, height, width, encoding, is_bigendian, step, data,
                     bytes(cursor.take(cursor.remaining, "the trailing bytes")))
 
 
