@@ -204,9 +204,10 @@ def test_the_root_may_be_a_folder_holding_one_recording(tmp_path):
         open_capture("realsense", tmp_path / "one")
 
 
-def one_line_error(source_or_call) -> str:
+def one_line_error(call) -> str:
+    """The message of the DataError ``call()`` raises, checked to be one line."""
     with pytest.raises(DataError) as raised:
-        source_or_call()
+        call()
     message = str(raised.value)
     assert "\n" not in message
     return message
@@ -267,6 +268,16 @@ def test_a_recording_without_a_depth_stream_is_one_line(tmp_path):
     assert one_line_error(lambda: open_capture("realsense", path).entries) == (
         f"{path}: no depth stream (no topic /device_0/sensor_<s>/Depth_0/image/data); record the depth stream "
         "too, or is this not a RealSense SDK recording?")
+
+
+def test_without_rosbags_the_error_names_the_extra(tmp_path, monkeypatch):
+    import sys
+
+    capture = write_realsense_capture(tmp_path / "r.bag", frames=1)
+    monkeypatch.setitem(sys.modules, "rosbags.rosbag1", None)  # import fails as if rosbags were not installed
+    assert one_line_error(lambda: open_capture("realsense", capture.root).entries) == (
+        f"{capture.root}: reading a ROS bag needs rosbags; install it with `pip install 'dmzoo[realsense]'` (or "
+        "`pip install rosbags`)")
 
 
 def test_sensors_are_found_by_topic_not_by_number(tmp_path):
