@@ -186,7 +186,7 @@ def test_corrupt_bags_are_one_line_problems(tmp_path):
     assert str(error.value).startswith(f"{cut}: ") and "\n" not in str(error.value)
     not_a_bag = tmp_path / "x.bag"
     not_a_bag.write_bytes(b"#ROSBAG V2.0\n" + bytes(100))
-    with pytest.raises(DataError, match=r"x.bag: not a readable ROS bag"):
+    with pytest.raises(DataError, match=r"x.bag: the bag.s header and index cannot be read"):
         len(open_capture("rosbag", not_a_bag))
     # An image whose data is shorter than its header says.
     store = R._typestore(False)

@@ -52,12 +52,19 @@ def test_a_recording_suffix_names_its_layout_or_says_it_is_missing(tmp_path, suf
 
 def test_a_folder_or_an_unknown_suffix_asks_for_the_layout(tmp_path):
     with pytest.raises(ValueError, match=r"is a folder: name the capture layout that reads it with --layout "
-                                         r"\(arkitscenes, redwood, .*tum\)"):
+                                         r"\(arkitscenes, .*tum\)"):
         playback_layout(tmp_path)
     with pytest.raises(ValueError, match=r"take.xyz: cannot tell its capture layout from the suffix '.xyz' \(known: "
                                          r"\.bag \(realsense\), .*\); pass --layout"):
         playback_layout(tmp_path / "take.xyz")
     assert playback_layout(tmp_path, "tum") == "tum"
+
+
+def test_a_ros_1_bag_plays_as_realsense_only_when_it_holds_the_sdk_topics(tmp_path):
+    from fixtures.rosbags import write_bag
+
+    assert playback_layout(Path("tests/data/recordings/realsense_d435_640x480.bag")) == "realsense"
+    assert playback_layout(write_bag(tmp_path / "robot.bag").path) == "rosbag"
     with pytest.raises(ValueError, match="unknown capture layout 'kinect'; choose one of arkitscenes"):
         playback_layout(tmp_path, "kinect")
 

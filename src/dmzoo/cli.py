@@ -38,7 +38,7 @@ Other subcommands::
     dmzoo recipe mp3d_table [--data-root ...]           # a paper recipe (see dmzoo.recipes)
     dmzoo predict --model dm_lrn_b4.mp3d | --checkpoint run.ckpt --input <folder with rgb/ depth/> --output <folder>
                   [--intrinsics FX FY CX CY] [--depth-scale 1000] [--png-scale 1000]
-                  [--layout tum|redwood|stray|arkitscenes|scannet_sens] [--stride K]
+                  [--layout tum|redwood|stray|arkitscenes|scannet_sens|realsense] [--stride K]
                   [--confidence-threshold C] [--grid depth|rgb] [-o KEY=VALUE ...]
                   [--runtime auto|torch|onnxruntime|openvino]
 
@@ -490,7 +490,7 @@ def predict_folder_main(argv: Sequence[str]) -> int:
                         help="capture layouts: readings below this confidence count as missing")
     parser.add_argument("--grid", choices=("depth", "rgb"), default=None,
                         help="capture layouts: colour onto the depth grid, or depth onto the colour grid "
-                             "(default: the layout's own; 'depth' for most, 'rgb' for rosbag)")
+                             "(default: the layout's own; depth for most; rgb for realsense, as rs.align to colour, and rosbag)")
     parser.add_argument("--extrinsics", default=None, metavar="FILE",
                         help="capture layouts of separate depth and colour cameras (rosbag): the 4x4 "
                              "colour-from-depth transform in metres (.npy or text), or 'identity'")

@@ -44,8 +44,8 @@ __all__ = ["CAMERAS", "PLAYBACK_LAYOUTS", "FrameFiles", "LatestFrame", "Playback
 
 #: The capture layout that reads a recording file, by its suffix (``dmzoo stream --playback FILE``
 #: without ``--layout``). A name here need not be registered in ``LAYOUTS`` yet: playing such a
-#: file then says which layout this dmzoo lacks. A ROS 1 ``.bag`` that is not a RealSense
-#: recording takes ``--layout rosbag``.
+#: file then says which layout this dmzoo lacks. A ROS 1 ``.bag`` without the RealSense SDK's
+#: ``/device_0/`` topics (a robot's bag) plays with ``rosbag`` instead.
 PLAYBACK_LAYOUTS: dict[str, str] = {".bag": "realsense", ".mkv": "azure_kinect", ".db3": "rosbag", ".mcap": "rosbag"}
 #: The live cameras of ``dmzoo stream --camera``.
 CAMERAS: tuple[str, ...] = ("realsense",)
@@ -53,6 +53,22 @@ CAMERAS: tuple[str, ...] = ("realsense",)
 CAMERA_TIMEOUT_S = 5.0
 Complete = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Completes one frame: RGB (H, W, 3) uint8 and sensor depth (H, W) metres -> depth (H, W) metres."""
+
+
+def _is_realsense_bag(path: Path) -> bool:
+    """Whether a ROS 1 bag holds the RealSense SDK's ``/device_0/`` topics (True when it cannot be
+    read: the realsense reader then says what is wrong with it)."""
+    from dmzoo.data.io import DataError
+    from dmzoo.data.layouts.ros1_bag import Ros1Bag
+
+    try:
+        bag = Ros1Bag(path, max_chunk_bytes=1 << 20)
+    except DataError:
+        return True
+    try:
+        return any(connection.topic.startswith("/device_0/") for connection in bag.connections)
+    finally:
+        bag.close()
 
 
 def playback_layout(path: str | os.PathLike, layout: str | None = None) -> str:
@@ -70,6 +86,8 @@ def playback_layout(path: str | os.PathLike, layout: str | None = None) -> str:
             known = ", ".join(f"{suffix} ({name})" for suffix, name in PLAYBACK_LAYOUTS.items())
             raise ValueError(f"{path}: cannot tell its capture layout from the suffix {path.suffix or '(none)'!r} "
                              f"(known: {known}); pass --layout ({registered})")
+        if layout == "realsense" and "rosbag" in LAYOUTS and path.is_file() and not _is_realsense_bag(path):
+            layout = "rosbag"
         if layout not in LAYOUTS:
             raise ValueError(f"{path}: {path.suffix} recordings are read by the capture layout {layout!r}, which this "
                              f"dmzoo does not have (its layouts: {registered}); pass --layout if another "

@@ -26,10 +26,13 @@ encoding                       bytes per pixel              array returned
 ``32FC1``                      4                            (H, W) float32
 =============================  ===========================  =============================
 
-YUV 4:2:2 becomes RGB by the integer BT.601 studio-swing rule of librealsense's own
-conversion (``unpack_yuy2``, its plain C++ version): with ``c = Y - 16``, ``d = U - 128``,
-``e = V - 128``, ``R = (298c + 409e + 128) >> 8``, ``G = (298c - 100d - 208e + 128) >> 8``,
-``B = (298c + 516d + 128) >> 8``, each clamped to 0..255.
+YUV 4:2:2 becomes RGB by BT.601 studio swing in integers, exactly as librealsense's
+``rs.yuy_decoder`` does in the x86-64 SDK (its SSSE3 ``unpack_yuy2``, checked against
+pyrealsense2 2.59): with ``c = Y - 16``, ``d = U - 128``, ``e = V - 128`` and ``f(x) = floor(x / 256)``,
+``R = f(298c) + f(409e)``, ``G = f(298c) - f(100d) - f(208e)``, ``B = f(298c) + f(516d)``, each
+clamped to 0..255. (librealsense's plain C++ version rounds the sum once instead,
+``(298c + 409e + 128) >> 8``, and differs by up to 2 levels; OpenCV's ``COLOR_YUV2RGB_YUYV`` by
+up to 20.)
 """
 from __future__ import annotations
 
@@ -92,6 +95,12 @@ class Ros1Cursor:
         """A length-prefixed ``uint8[]`` (no copy)."""
         return self.take(self.uint32(f"the length of {field}"), field)
 
+    def header(self, field: str = "header") -> tuple[int, float, str]:
+        """A ``std_msgs/Header``: (seq, stamp in seconds, frame_id)."""
+        seq = self.uint32(f"{field}.seq")
+        sec, nsec = self.time(f"{field}.stamp")
+        return seq, sec + nsec / 1e9, self.string(f"{field}.frame_id")
+
     def string(self, field: str) -> str:
         raw = self.blob(field)
         try:
@@ -124,16 +133,14 @@ class RosImage:
 def read_ros1_image(raw: bytes | memoryview, where: str, max_pixels: int | None = None) -> RosImage:
     """Parse one ROS 1 serialised Image and check its sizes (:func:`check_image`) without decoding it."""
     cursor = Ros1Cursor(raw, where)
-    seq = cursor.uint32("header.seq")
-    sec, nsec = cursor.time("header.stamp")
-    frame_id = cursor.string("header.frame_id")
+    seq, stamp, frame_id = cursor.header()
     height, width = cursor.uint32("height"), cursor.uint32("width")
     encoding = cursor.string("encoding")
     is_bigendian, step = cursor.uint8("is_bigendian"), cursor.uint32("step")
     check_image(encoding, height, width, step, None, where, max_pixels)
     data = cursor.blob("data")
     check_image(encoding, height, width, step, len(data), where, max_pixels)
-    return RosImage(seq, sec + nsec * 1e-9, frame_id, height, width, encoding, is_bigendian, step, data,
+    return RosImage(seq, stamp, frame_id, height, width, encoding, is_bigendian, step, data,
                     bytes(cursor.take(cursor.remaining, "the trailing bytes")))
 
 
@@ -195,8 +202,8 @@ def image_array(encoding: str, height: int, width: int, step: int, data: bytes |
 def _yuv422_to_rgb(pixels: np.ndarray, luma_first: bool) -> np.ndarray:
     """(H, W, 2) YUYV (``luma_first``) or UYVY bytes -> (H, W, 3) RGB by librealsense's integer rule."""
     luma, chroma = (pixels[..., 0], pixels[..., 1]) if luma_first else (pixels[..., 1], pixels[..., 0])
-    c = luma.astype(np.int32) - 16
+    c = (luma.astype(np.int32) - 16) * 298 >> 8
     d = np.repeat(chroma[:, 0::2].astype(np.int32) - 128, 2, axis=1)  # U is the chroma byte of even pixels
     e = np.repeat(chroma[:, 1::2].astype(np.int32) - 128, 2, axis=1)  # V that of odd ones
-    rgb = np.stack([298 * c + 409 * e + 128, 298 * c - 100 * d - 208 * e + 128, 298 * c + 516 * d + 128], axis=-1)
-    return np.clip(rgb >> 8, 0, 255).astype(np.uint8)
+    rgb = np.stack([c + (409 * e >> 8), c - (100 * d >> 8) - (208 * e >> 8), c + (516 * d >> 8)], axis=-1)
+    return np.clip(rgb, 0, 255).astype(np.uint8)

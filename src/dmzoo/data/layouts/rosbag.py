@@ -43,7 +43,8 @@ import numpy as np
 
 from dmzoo.data.base import Problem
 from dmzoo.data.io import DataError, check_image_size, check_intrinsics
-from dmzoo.data.layouts.base import MILLIMETRES, CaptureSource, Grid, NativeFrame
+from dmzoo.data.layouts.base import MILLIMETRES, CaptureSource, NativeFrame
+from dmzoo.data.layouts.ros1_bag import Ros1Bag
 from dmzoo.data.layouts.ros_images import image_array
 
 ROS1_SUFFIXES = (".bag",)
@@ -86,6 +87,8 @@ class _Message:
     """The bag's receive time (ns): the key to find the message again."""
     stamp: int
     """``header.stamp`` (ns), the device time."""
+    ordinal: int
+    """How many messages of its topic share its bag time before it."""
 
 
 @dataclass(frozen=True)
@@ -155,16 +158,18 @@ class RosbagSource(CaptureSource):
         depth_topic, color_topic: the image topics; None finds them (see the module doc).
         max_time_difference: largest gap (s) between a depth image's and its colour image's stamps.
         extrinsics: the colour-from-depth transform where the bag has none (see the module doc).
-        grid: ``"rgb"`` by default: depth onto the colour camera, as ROS's aligned-depth topics are.
+
+    The default grid is ``"rgb"``: depth onto the colour camera, as ROS's aligned-depth topics are.
     """
 
     layout = "rosbag"
     recording_file = True
+    default_grid = "rgb"
 
     def __init__(self, root: str | os.PathLike, *, depth_topic: str | None = None, color_topic: str | None = None,
                  max_time_difference: float = 0.02, extrinsics: str | os.PathLike | np.ndarray | None = None,
-                 grid: Grid = "rgb", **options: Any) -> None:
-        super().__init__(root, grid=grid, **options)
+                 **options: Any) -> None:
+        super().__init__(root, **options)
         if not max_time_difference >= 0:
             raise ValueError(f"max_time_difference must be >= 0 seconds, got {max_time_difference}")
         self.depth_topic, self.color_topic = depth_topic, color_topic
@@ -202,15 +207,19 @@ class RosbagSource(CaptureSource):
         return DataError(f"{self.root}: {what}")
 
     def _open(self) -> list[Any]:
+        """One open reader per storage file: :class:`~dmzoo.data.layouts.ros1_bag.Ros1Bag` (bounded) for
+        ROS 1, rosbags' storage reader for ROS 2."""
         if self._readers is None or self._pid != os.getpid():
             rosbags = _import_rosbags()
             readers = []
             for path in self._files:
-                reader = (rosbags.rosbag1.Reader(path) if path.suffix in ROS1_SUFFIXES
-                          else rosbags.rosbag2.Reader(path))
+                if path.suffix in ROS1_SUFFIXES:
+                    readers.append(Ros1Bag(path, max_chunk_bytes=8 * MAX_PIXELS + (1 << 20)))
+                    continue
+                reader = rosbags.rosbag2.Reader(path)
                 try:
                     reader.open()
-                except Exception as error:  # rosbags raises its own, struct and OS errors on bad files
+                except Exception as error:  # rosbags raises its own, sqlite, struct and OS errors on bad files
                     raise DataError(f"{path}: not a readable ROS bag ({type(error).__name__}: {error}); the "
                                     f"recording is truncated or corrupt") from error
                 readers.append(reader)
@@ -252,18 +261,19 @@ class RosbagSource(CaptureSource):
             raise DataError(f"{path}: a {topic.msgtype} message on {topic.name} is malformed "
                             f"({type(error).__name__}: {error}); the bag is corrupt") from error
 
-    def _messages(self, topic: _Topic, start: int | None = None, stop: int | None = None
-                  ) -> Iterator[tuple[int, bytes]]:
+    def _messages(self, topic: _Topic) -> Iterator[tuple[int, bytes]]:
+        """(bag time in ns, serialised message) of ``topic`` in bag-time order."""
         reader = self._open()[topic.storage]
-        path = self._files[topic.storage]
-        try:
-            for _, timestamp, raw in reader.messages([topic.connection], start=start, stop=stop):
+        if isinstance(reader, Ros1Bag):
+            for _, timestamp, raw in reader.messages([topic.connection]):
                 yield timestamp, raw
-        except DataError:
-            raise
-        except Exception as error:
-            raise DataError(f"{path}: messages on {topic.name} cannot be read ({type(error).__name__}: {error}); "
-                            f"the bag is truncated or corrupt") from error
+            return
+        try:
+            for _, timestamp, raw in reader.messages([topic.connection]):
+                yield timestamp, raw
+        except Exception as error:  # rosbags, sqlite3 and the mcap decompressors raise several kinds
+            raise DataError(f"{self._files[topic.storage]}: messages on {topic.name} cannot be read "
+                            f"({type(error).__name__}: {error}); the bag is truncated or corrupt") from error
 
     def _topics(self) -> dict[str, list[_Topic]]:
         topics: dict[str, list[_Topic]] = {}
@@ -454,13 +464,16 @@ class RosbagSource(CaptureSource):
         ros2 = [self._files[topic.storage].suffix in ROS2_SUFFIXES for topic in group]
         messages = []
         for topic, is_ros2 in zip(group, ros2):
+            previous, ordinal = None, 0
             for timestamp, raw in self._messages(topic):
+                ordinal = ordinal + 1 if timestamp == previous else 0
+                previous = timestamp
                 try:
                     stamp = _stamp(raw, is_ros2)
                 except ValueError as error:
                     raise DataError(f"{self._files[topic.storage]}: a message on {topic.name} at {timestamp} ns: "
                                     f"{error}; the bag is corrupt") from error
-                messages.append(_Message(topic, timestamp, stamp))
+                messages.append(_Message(topic, timestamp, stamp, ordinal))
         return sorted(messages, key=lambda message: message.stamp)
 
     def _pair(self, depth: list[_Message], color: list[_Message], problems: list[Problem]) -> list[_RosFrame]:
@@ -483,11 +496,23 @@ class RosbagSource(CaptureSource):
         return frames
 
     def _message(self, message: _Message) -> Any:
-        for _, raw in self._messages(message.topic, start=message.timestamp, stop=message.timestamp + 1):
-            if _stamp(raw, self._files[message.topic.storage].suffix in ROS2_SUFFIXES) == message.stamp:
-                return self._deserialize(message.topic, raw)
-        raise DataError(f"{self._files[message.topic.storage]}: the message on {message.topic.name} at "
-                        f"{message.timestamp} ns is gone; the bag changed after it was indexed")
+        """The deserialised message of an index entry, found again by its bag time and ordinal."""
+        reader = self._open()[message.topic.storage]
+        path = self._files[message.topic.storage]
+        if isinstance(reader, Ros1Bag):
+            raw = reader.message(message.topic.connection, message.timestamp, message.ordinal)
+        else:
+            try:
+                found = [raw for _, _, raw in reader.messages([message.topic.connection], start=message.timestamp,
+                                                               stop=message.timestamp + 1)]
+            except Exception as error:
+                raise DataError(f"{path}: the message on {message.topic.name} at {message.timestamp} ns cannot be "
+                                f"read ({type(error).__name__}: {error}); the bag is corrupt") from error
+            if message.ordinal >= len(found):
+                raise DataError(f"{path}: the message on {message.topic.name} at {message.timestamp} ns is gone; "
+                                f"the bag changed after it was indexed")
+            raw = found[message.ordinal]
+        return self._deserialize(message.topic, raw)
 
     def _image(self, message: _Message, depth: bool) -> np.ndarray:
         where = f"{self._files[message.topic.storage]} {message.topic.name} at {message.stamp} ns"
