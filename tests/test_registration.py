@@ -186,3 +186,38 @@ def test_register_color_samples_where_each_depth_pixel_lands_and_puts_missing_on
     assert not got[:, 27:].any()  # landed right of the colour image: black
     no_reading = register_color(rgb, np.zeros((24, 32)), K, K, T)  # at infinity: only the rotation counts
     assert np.array_equal(no_reading, rgb)
+
+
+def test_register_depth_in_runs_of_splats_gives_the_same_map(monkeypatch):
+    from dmzoo.data import registration
+
+    rng = np.random.default_rng(3)
+    depth = np.where(rng.random((30, 40)) < 0.2, 0, rng.uniform(0.5, 4.0, (30, 40))).astype(np.float32)
+    K_depth, K_color = camera(40.0, (30, 40)), camera(90.0, (60, 80))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = rotation_y(4.0), [0.05, 0.0, 0.01]
+    whole = register_depth(depth, K_depth, K_color, T, (60, 80))
+    monkeypatch.setattr(registration, "SPLAT_CHUNK", 7)
+    np.testing.assert_array_equal(register_depth(depth, K_depth, K_color, T, (60, 80)), whole)
+    assert (whole > 0).mean() > 0.5
+
+
+def test_lens_projections_replace_the_pinhole_and_overwide_footprints_are_left_out():
+    from dmzoo.data.registration import MAX_LENS_SPLAT, PixelRays
+
+    K = camera(20.0, (10, 12))
+    rows, cols = np.mgrid[0:10, 0:12].astype(np.float64)
+    corner_rows, corner_cols = np.mgrid[0:11, 0:13].astype(np.float64) - 0.5
+    rays = PixelRays(np.stack([(cols - K[0, 2]) / 20, (rows - K[1, 2]) / 20]),
+                     np.stack([(corner_cols - K[0, 2]) / 20, (corner_rows - K[1, 2]) / 20]))
+    depth = np.full((10, 12), 2.0, np.float32)
+
+    def scaled(factor):  # a "lens" that magnifies by factor about the image centre
+        return lambda points: (factor * 20 * points[0] / points[2] + 60, factor * 20 * points[1] / points[2] + 50)
+
+    pinhole = register_depth(depth, K, camera(20.0, (10, 12)), np.eye(4), (10, 12))
+    np.testing.assert_array_equal(register_depth(depth, K, K, np.eye(4), (10, 12), rays=rays), pinhole)
+    wide = register_depth(depth, K, K, np.eye(4), (101, 121), rays=rays, project=scaled(MAX_LENS_SPLAT / 2))
+    assert (wide == 2.0).all()  # 32-pixel footprints tile the whole colour grid
+    too_wide = register_depth(depth, K, K, np.eye(4), (101, 121), rays=rays, project=scaled(MAX_LENS_SPLAT * 1.5))
+    assert not too_wide.any()
