@@ -47,15 +47,16 @@ RSS_LIMIT_MB = 4096
 """libFuzzer's resident-memory bound, a backstop above the address-space bound of runner.py."""
 CI_SEED = 24
 """libFuzzer's ``-seed`` in --ci runs."""
-CI_RUNS = {"camera_json": 55000, "checkpoint": 16000, "depth_npy": 19000, "depth_png": 12000, "depth_tiff": 19000,
-           "intrinsics": 44000, "nyuv2_mat": 8000, "pincam": 47000, "sens": 19000, "tum_list": 46000}
+CI_RUNS = {"azure_mkv": 4000, "camera_json": 55000, "checkpoint": 16000, "depth_npy": 19000, "depth_png": 12000,
+           "depth_tiff": 19000, "intrinsics": 44000, "nyuv2_mat": 8000, "pincam": 47000, "sens": 19000,
+           "tum_list": 46000}
 """Executions per target in --ci runs: about 20 s of fuzzing each on an idle core, after about 20 s
 of imports (measured as CPU time, the 'cpu s' column, on a loaded 2-core machine)."""
 CI_INPUT_SECONDS = 10
 """libFuzzer's per-input time bound in --ci runs: five times the exploring one (the runner's
 INPUT_SECONDS), since a wall-clock bound cannot repeat exactly and a loaded CI machine must not
 turn a slow input into a finding; the slowest input of a --ci run takes well under a second."""
-PACKAGES = ("atheris", "pillow", "h5py", "numpy", "scipy", "opencv-python-headless", "opencv-python", "torch")
+PACKAGES = ("atheris", "pillow", "h5py", "numpy", "scipy", "opencv-python-headless", "opencv-python", "torch", "av")
 """The distributions whose code decides the inputs (the fuzzer, the instrumented Pillow, the readers'
 libraries): the report names their versions, which two runs must share to make the same inputs."""
 

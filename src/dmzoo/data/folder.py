@@ -26,7 +26,7 @@ from typing import Any
 
 from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split, holdout_indices
 from dmzoo.data.io import DataError, require_dir
-from dmzoo.data.layouts import open_capture, split_capture
+from dmzoo.data.layouts import LAYOUTS, open_capture, split_capture
 from dmzoo.data.layouts.base import Grid
 from dmzoo.data.registry import register_datamodule
 
@@ -54,7 +54,8 @@ class RGBDFolderDataModule(DepthDataModule):
     """Your own RGB-D frames, for fine-tuning and evaluation.
 
     Args:
-        root: the folder with ``rgb/``, ``depth/`` and optionally ``gt/`` and ``splits/``.
+        root: the folder with ``rgb/``, ``depth/`` and optionally ``gt/`` and ``splits/``; for a
+            layout whose recording is one file (``azure_kinect``), that file.
         depth_scale: stored depth units per metre (1000 for millimetre PNGs, 1 for metres); None:
             1000 for integer files, metres for float ``.tif``/``.npy`` files.
         gt_scale: ground-truth units per metre; None = ``depth_scale``.
@@ -89,8 +90,9 @@ class RGBDFolderDataModule(DepthDataModule):
                  val_fraction: float = 0.1, input_mode: str | None = None, layout: str = "folder",
                  stride: int = 1, confidence_threshold: int | None = None, grid: Grid = "depth",
                  layout_options: dict[str, Any] | None = None, **kwargs: Any) -> None:
-        root_path = require_dir(root, f"{self.dataset_name} root",
-                                "pass the folder holding rgb/ and depth/")
+        recording = layout in LAYOUTS and LAYOUTS[layout].recording_file  # the root may be the file itself
+        root_path = Path(root) if recording else require_dir(root, f"{self.dataset_name} root",
+                                                             "pass the folder holding rgb/ and depth/")
         if int(stride) < 1:
             raise ValueError(f"stride must be >= 1 (keep every stride-th frame), got {stride}")
         self.stride = int(stride)
@@ -98,8 +100,8 @@ class RGBDFolderDataModule(DepthDataModule):
             layout, root_path, stride=stride, confidence_threshold=confidence_threshold, grid=grid,
             image_size=image_size, **(layout_options or {}))
         self.has_gt = self.capture is None and (root_path / "gt").is_dir()
-        super().__init__(root, input_mode=input_mode or ("sensor" if self.has_gt else "emulate_from_sensor"),
-                         **kwargs)
+        super().__init__(root_path.parent if root_path.is_file() else root,
+                         input_mode=input_mode or ("sensor" if self.has_gt else "emulate_from_sensor"), **kwargs)
         if any(scale is not None and not scale > 0 for scale in (depth_scale, gt_scale)):
             raise ValueError(f"depth_scale and gt_scale must be positive (stored units per metre), got "
                              f"{depth_scale}, {gt_scale}")

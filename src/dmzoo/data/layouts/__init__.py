@@ -13,6 +13,7 @@ layout             what                                                 confiden
 ``stray``          Stray Scanner: rgb.mp4, depth/ mm, confidence/        1 (drops low)
 ``arkitscenes``    ARKitScenes lowres_wide/, lowres_depth/, confidence/  1 (drops low)
 ``scannet_sens``   ScanNet .sens files read directly                     none in the data
+``azure_kinect``   Azure Kinect, Orbbec Femto: k4arecorder's .mkv file   none in the data
 =================  ===================================================  =====================
 """
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 
 from dmzoo.data.base import Discovery, holdout_indices
 from dmzoo.data.layouts.arkitscenes import ArkitScenesSource
+from dmzoo.data.layouts.azure_kinect import AzureKinectSource
 from dmzoo.data.layouts.base import CaptureFrame, CaptureSource, SubsetSource
 from dmzoo.data.layouts.redwood import RedwoodSource
 from dmzoo.data.layouts.scannet_sens import ScanNetSensSource
@@ -32,7 +34,7 @@ __all__ = ["LAYOUTS", "CaptureFrame", "CaptureSource", "open_capture", "split_ca
 
 LAYOUTS: dict[str, type[CaptureSource]] = {
     source.layout: source for source in (TumSource, RedwoodSource, StraySource, ArkitScenesSource,
-                                         ScanNetSensSource)
+                                         ScanNetSensSource, AzureKinectSource)
 }
 
 
