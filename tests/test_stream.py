@@ -225,6 +225,32 @@ def test_stream_plays_a_ros2_bag_by_its_suffix(tmp_path, checkpoint, capsys):
     assert (int(line["delivered"]), int(line["completed"]), int(line["dropped"])) == (2, 2, 0)
 
 
+RECORDINGS = Path(__file__).parent / "data" / "recordings"
+
+
+@pytest.mark.parametrize("recording, options, frames", [
+    # The D435 bag was recorded at 6 fps: its 2 depth frames are 0.10 s from the one colour frame.
+    ("realsense_d435_640x480.bag", ["-o", "max_time_difference=0.3"], 2),
+    ("azure_kinect_nfov_720p.mkv", [], 1),
+])
+def test_stream_plays_the_real_recordings_end_to_end(tmp_path, checkpoint, capsys, recording, options, frames):
+    out = tmp_path / "out"
+    path = RECORDINGS / recording
+    assert main(["stream", "--checkpoint", str(checkpoint), "--playback", str(path), *options, "--no-realtime",
+                 "--out", str(out), "--ply"]) == 0
+    line = LINE.search(capsys.readouterr().out)
+    assert (int(line["delivered"]), int(line["completed"]), int(line["dropped"]), int(line["failed"])) == (
+        frames, frames, 0, 0)
+    layout = playback_layout(path)
+    source = open_capture(layout, path, **({"max_time_difference": 0.3} if options else {}))
+    session = CompletionSession(checkpoint, "torch")
+    frame = source.read(0)
+    expected = np.rint(session.complete(frame.rgb, frame.depth) * 1000).astype(np.uint16)
+    np.testing.assert_array_equal(np.asarray(Image.open(out / f"{source.name(0).replace('/', '_')}_depth.png")),
+                                  expected)
+    assert len(list(out.glob("*.ply"))) == frames
+
+
 @pytest.mark.parametrize("arguments, message", [
     (["--camera", "realsense", "--no-realtime"], "--no-realtime is for --playback: a live camera does not wait"),
     (["--playback", "take.bag", "--ply"], "--ply writes into the --out folder; pass --out DIR"),
