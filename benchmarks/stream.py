@@ -78,6 +78,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frames", type=int, default=90, help="frames of the default TUM sequence (default 90: 3 s)")
     parser.add_argument("--checkpoint", type=Path, help="the model (default: dm_lrn_b0, random weights)")
     parser.add_argument("--runtime", default=None, help="auto (default), torch, onnxruntime or openvino")
+    parser.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
+                        help="a capture layout option, e.g. -o max_time_difference=0.3 for the D435 .bag")
     parser.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "dmzoo-bench",
                         help="where the default checkpoint and its export are kept")
     args = parser.parse_args(argv)
@@ -86,7 +88,9 @@ def main(argv: list[str] | None = None) -> None:
             path, layout = default_recording(Path(folder), args.frames)
         else:
             path, layout = args.playback, playback_layout(args.playback, args.layout)
-        source = open_capture(layout, path)
+        from dmzoo.data.verify import parse_option
+
+        source = open_capture(layout, path, **dict(parse_option(text) for text in args.option))
         checkpoint = args.checkpoint or default_checkpoint(args.cache)
         session = CompletionSession(checkpoint, args.runtime)
         height, width = source.read(0).depth.shape
