@@ -1,15 +1,8 @@
 """Fuzz target: a ROS 2 ``.mcap`` storage file of depth and colour image topics (``rosbag``)."""
 from pathlib import Path
 
+from fuzz_rosbag import parse
 from runner import Target, main
-
-from dmzoo.data.layouts.rosbag import RosbagSource
-
-
-def parse(path: Path) -> None:
-    source = RosbagSource(path)
-    for index in range(min(len(source), 2)):
-        source.read(index)
 
 
 def seeds(folder: Path) -> list[Path]:

@@ -167,3 +167,13 @@ def planted_cache(monkeypatch, tmp_path, dm_lrn_b0_release):
     monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))
     monkeypatch.setattr(torch.hub, "download_url_to_file", offline)
     return planted
+
+
+@pytest.fixture(scope="session")
+def random_b0_checkpoint(tmp_path_factory):
+    """A DM-LRN B0 Lightning checkpoint of random weights (run on PyTorch: DMZOO_RUNTIME=torch above)."""
+    from fixtures.checkpoints import write_checkpoint
+
+    path = tmp_path_factory.mktemp("model") / "run.ckpt"
+    write_checkpoint(path)
+    return path

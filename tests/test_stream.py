@@ -13,21 +13,12 @@ from dmzoo.runtimes import CompletionSession
 from dmzoo.stream import PLAYBACK_LAYOUTS, Playback, RealSenseCamera, StreamFrame, StreamReport, playback_layout, \
     run_stream
 from fixtures import captures as F
-from fixtures.checkpoints import write_checkpoint
 
 BAG = Path(__file__).parent / "data" / "recordings" / "realsense_d435_640x480.bag"
 LINE = re.compile(r"stream \((?P<mode>[^)]*)\): (?P<delivered>\d+) frame\(s\) delivered, (?P<completed>\d+) completed, "
                   r"(?P<dropped>\d+) dropped, (?P<failed>\d+) failed; (?P<fps>[\d.]+) frames/s \((?P<n>\d+) in "
                   r"(?P<seconds>[\d.]+) s\); latency from arrival to completed depth: median (?P<median>[\d.]+) ms, "
                   r"p95 (?P<p95>[\d.]+) ms; runtime torch")
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    """A DM-LRN B0 checkpoint of random weights (run on PyTorch: conftest sets DMZOO_RUNTIME=torch)."""
-    path = tmp_path_factory.mktemp("model") / "run.ckpt"
-    write_checkpoint(path)
-    return path
 
 
 def fake_frame(index):
@@ -175,10 +166,10 @@ def test_the_report_line_gives_counts_rate_and_latency_percentiles():
 
 
 # ------------------------------------------------------------------------------------ the CLI
-def test_stream_plays_a_capture_and_writes_what_the_session_completes(tmp_path, checkpoint, capsys):
+def test_stream_plays_a_capture_and_writes_what_the_session_completes(tmp_path, random_b0_checkpoint, capsys):
     capture = F.write_tum(tmp_path, frames=3)
     out = tmp_path / "out"
-    assert main(["stream", "--checkpoint", str(checkpoint), "--playback", str(capture.root), "--layout", "tum",
+    assert main(["stream", "--checkpoint", str(random_b0_checkpoint), "--playback", str(capture.root), "--layout", "tum",
                  "--no-realtime", "--out", str(out), "--ply"]) == 0
     printed = capsys.readouterr().out
     line = LINE.search(printed)
@@ -188,7 +179,7 @@ def test_stream_plays_a_capture_and_writes_what_the_session_completes(tmp_path, 
     assert 3 / (seconds + 0.005) - 0.005 <= fps <= 3 / (seconds - 0.005) + 0.005
     assert float(line["median"]) <= float(line["p95"])
     assert f"wrote 3 frame(s) to {out}" in printed
-    session = CompletionSession(checkpoint, "torch")
+    session = CompletionSession(random_b0_checkpoint, "torch")
     source = open_capture("tum", capture.root)
     for i, name in enumerate(capture.names):
         frame = source.read(i)
@@ -200,10 +191,10 @@ def test_stream_plays_a_capture_and_writes_what_the_session_completes(tmp_path, 
         [f"{name}_depth.png" for name in capture.names] + [f"{name}.ply" for name in capture.names])
 
 
-def test_stream_in_realtime_counts_every_frame_it_was_given(tmp_path, checkpoint, capsys):
+def test_stream_in_realtime_counts_every_frame_it_was_given(tmp_path, random_b0_checkpoint, capsys):
     capture = F.write_tum(tmp_path, frames=5)
     out = tmp_path / "out"
-    assert main(["stream", "--checkpoint", str(checkpoint), "--playback", str(capture.root), "--layout", "tum",
+    assert main(["stream", "--checkpoint", str(random_b0_checkpoint), "--playback", str(capture.root), "--layout", "tum",
                  "--out", str(out)]) == 0
     line = LINE.search(capsys.readouterr().out)
     delivered, completed, dropped = (int(line[key]) for key in ("delivered", "completed", "dropped"))
@@ -214,12 +205,12 @@ def test_stream_in_realtime_counts_every_frame_it_was_given(tmp_path, checkpoint
     assert capture.names[-1] in written  # the newest frame is never dropped
 
 
-def test_stream_plays_a_ros2_bag_by_its_suffix(tmp_path, checkpoint, capsys):
+def test_stream_plays_a_ros2_bag_by_its_suffix(tmp_path, random_b0_checkpoint, capsys):
     pytest.importorskip("rosbags")
     from fixtures import rosbags as R
 
     R.write_bag(tmp_path / "take", "mcap", frames=3)
-    assert main(["stream", "--checkpoint", str(checkpoint), "--playback", str(tmp_path / "take" / "take.mcap"),
+    assert main(["stream", "--checkpoint", str(random_b0_checkpoint), "--playback", str(tmp_path / "take" / "take.mcap"),
                  "--no-realtime", "--frames", "2"]) == 0
     line = LINE.search(capsys.readouterr().out)
     assert (int(line["delivered"]), int(line["completed"]), int(line["dropped"])) == (2, 2, 0)
@@ -233,17 +224,17 @@ RECORDINGS = Path(__file__).parent / "data" / "recordings"
     ("realsense_d435_640x480.bag", ["-o", "max_time_difference=0.3"], 2),
     ("azure_kinect_nfov_720p.mkv", [], 1),
 ])
-def test_stream_plays_the_real_recordings_end_to_end(tmp_path, checkpoint, capsys, recording, options, frames):
+def test_stream_plays_the_real_recordings_end_to_end(tmp_path, random_b0_checkpoint, capsys, recording, options, frames):
     out = tmp_path / "out"
     path = RECORDINGS / recording
-    assert main(["stream", "--checkpoint", str(checkpoint), "--playback", str(path), *options, "--no-realtime",
+    assert main(["stream", "--checkpoint", str(random_b0_checkpoint), "--playback", str(path), *options, "--no-realtime",
                  "--out", str(out), "--ply"]) == 0
     line = LINE.search(capsys.readouterr().out)
     assert (int(line["delivered"]), int(line["completed"]), int(line["dropped"]), int(line["failed"])) == (
         frames, frames, 0, 0)
     layout = playback_layout(path)
     source = open_capture(layout, path, **({"max_time_difference": 0.3} if options else {}))
-    session = CompletionSession(checkpoint, "torch")
+    session = CompletionSession(random_b0_checkpoint, "torch")
     frame = source.read(0)
     expected = np.rint(session.complete(frame.rgb, frame.depth) * 1000).astype(np.uint16)
     np.testing.assert_array_equal(np.asarray(Image.open(out / f"{source.name(0).replace('/', '_')}_depth.png")),
@@ -255,17 +246,17 @@ def test_stream_plays_the_real_recordings_end_to_end(tmp_path, checkpoint, capsy
     (["--camera", "realsense", "--no-realtime"], "--no-realtime is for --playback: a live camera does not wait"),
     (["--playback", "take.bag", "--ply"], "--ply writes into the --out folder; pass --out DIR"),
 ])
-def test_stream_rejects_options_that_do_not_go_together(checkpoint, capsys, arguments, message):
+def test_stream_rejects_options_that_do_not_go_together(random_b0_checkpoint, capsys, arguments, message):
     with pytest.raises(SystemExit) as exited:
-        main(["stream", "--checkpoint", str(checkpoint), *arguments])
+        main(["stream", "--checkpoint", str(random_b0_checkpoint), *arguments])
     assert exited.value.code == 2 and message in capsys.readouterr().err
 
 
-def test_stream_from_a_camera_says_when_none_is_connected(checkpoint, capsys):
+def test_stream_from_a_camera_says_when_none_is_connected(random_b0_checkpoint, capsys):
     rs = pytest.importorskip("pyrealsense2")
     if len(rs.context().query_devices()):
         pytest.skip("a RealSense camera is connected")
-    assert main(["stream", "--checkpoint", str(checkpoint), "--camera", "realsense"]) == 2
+    assert main(["stream", "--checkpoint", str(random_b0_checkpoint), "--camera", "realsense"]) == 2
     assert ("dmzoo stream: error: no RealSense camera is connected (the RealSense SDK finds no device): plug one into "
             "a USB 3 port and check that `rs-enumerate-devices` lists it, or play a recording with --playback "
             "FILE.bag") in capsys.readouterr().err

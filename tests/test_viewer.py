@@ -17,18 +17,9 @@ from dmzoo.inference import Intrinsics, point_cloud  # noqa: E402
 from dmzoo.runtimes import CompletionSession  # noqa: E402
 from dmzoo.viewer import RerunLog, _viewer_executable, viewer_environment  # noqa: E402
 from fixtures import captures as F  # noqa: E402
-from fixtures.checkpoints import write_checkpoint  # noqa: E402
 
 ENTITIES = {"/world", "/world/camera", "/world/camera/rgb", "/world/camera/sensor_depth",
             "/world/camera/completed_depth", "/world/points"}
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    """A DM-LRN B0 checkpoint of random weights (run on PyTorch: conftest sets DMZOO_RUNTIME=torch)."""
-    path = tmp_path_factory.mktemp("model") / "run.ckpt"
-    write_checkpoint(path)
-    return path
 
 
 def read_rrd(path):
@@ -57,16 +48,16 @@ def packed_rgba(colours):
     return (colours[:, 0] << 24) | (colours[:, 1] << 16) | (colours[:, 2] << 8) | 0xFF
 
 
-def test_predict_logs_each_frame_in_3d_and_rerun_reads_it_back(tmp_path, checkpoint, capsys):
+def test_predict_logs_each_frame_in_3d_and_rerun_reads_it_back(tmp_path, random_b0_checkpoint, capsys):
     capture = F.write_tum(tmp_path, frames=3)
     recording = tmp_path / "frames.rrd"
-    assert main(["predict", "--checkpoint", str(checkpoint), "--input", str(capture.root), "--layout", "tum",
+    assert main(["predict", "--checkpoint", str(random_b0_checkpoint), "--input", str(capture.root), "--layout", "tum",
                  "--output", str(tmp_path / "out"), "--rerun", str(recording)]) == 0
     assert f"wrote the Rerun recording {recording} (open it with: rerun {recording})" in capsys.readouterr().out
     logged = read_rrd(recording)
     assert ENTITIES <= set(logged) and set(logged) - ENTITIES <= {"/__properties"}
     assert logged["/world"]["ViewCoordinates:xyz"] == [[[3, 2, 5]]]  # RDF: x right, y down, z forward
-    session, source = CompletionSession(checkpoint, "torch"), open_capture("tum", capture.root)
+    session, source = CompletionSession(random_b0_checkpoint, "torch"), open_capture("tum", capture.root)
     K = capture.K_depth
     stamps = [float(name) for name in capture.names]
     for i in range(3):
@@ -98,10 +89,10 @@ def test_predict_logs_each_frame_in_3d_and_rerun_reads_it_back(tmp_path, checkpo
         assert abs(camera["capture_time"][i] / 1e9 - (stamps[i] - stamps[0])) < 1e-6
 
 
-def test_stream_logs_the_frames_it_completed(tmp_path, checkpoint, capsys):
+def test_stream_logs_the_frames_it_completed(tmp_path, random_b0_checkpoint, capsys):
     capture = F.write_tum(tmp_path, frames=3)
     recording = tmp_path / "live.rrd"
-    assert main(["stream", "--checkpoint", str(checkpoint), "--playback", str(capture.root), "--layout", "tum",
+    assert main(["stream", "--checkpoint", str(random_b0_checkpoint), "--playback", str(capture.root), "--layout", "tum",
                  "--no-realtime", "--rerun", str(recording)]) == 0
     assert "3 completed" in capsys.readouterr().out
     logged = read_rrd(recording)
