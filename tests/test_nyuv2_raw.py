@@ -2,7 +2,10 @@
 from __future__ import annotations
 
 import io
+import multiprocessing
+import os
 import random
+import re
 
 import cv2
 import numpy as np
@@ -279,3 +282,86 @@ def test_verify_data_reads_the_raw_root(raw_root, tmp_path):
     rows = {line.split()[0]: line.split()[1:5] for line in text.splitlines()[2:5]}
     assert rows == {"train": ["4", "1", "1", "0"], "val": ["1", "1", "1", "0"], "test": ["2", "1", "1", "0"]}
     assert "frame sizes (H x W) after loading: 256x320" in text
+
+
+def _cache_files(folder):
+    return sorted(path.relative_to(folder).as_posix() for path in folder.rglob("*") if path.is_file())
+
+
+def test_cache_dir_serves_each_frame_exactly_as_processed_without_processing_it_again(raw_root, tmp_path, monkeypatch):
+    plain = NYUv2RawDataModule(raw_root.root, val_fraction=0.3).discover("train").source
+    cached = NYUv2RawDataModule(raw_root.root, val_fraction=0.3, cache_dir=tmp_path / "cache")
+    source = cached.discover("train").source
+    first = [source.load(i) for i in (0, 1)]
+    files = _cache_files(tmp_path / "cache")
+    assert len(files) == 2 and all(re.fullmatch(r"([0-9a-f]{2})/\1[0-9a-f]{30}\.npz", f) for f in files)
+    references = [plain.load(i) for i in (0, 1)]
+    monkeypatch.setattr(R, "read_raw_pair", lambda *args: pytest.fail("a cached frame was processed again"))
+    for index, (before, reference) in enumerate(zip(first, references)):
+        again = source.load(index)
+        assert again.name == reference.name and again.key == reference.key
+        assert again.rgb.dtype == np.uint8 and again.sensor.dtype == np.float32
+        np.testing.assert_array_equal(again.rgb, reference.rgb)
+        np.testing.assert_array_equal(again.sensor, reference.sensor)
+        np.testing.assert_array_equal(again.sensor, before.sensor)
+    cached.setup("fit")
+    np.testing.assert_array_equal(cached.datasets["train"][0]["gt"][0].numpy(), references[0].sensor)
+
+
+def test_cache_key_holds_the_settings_and_the_source_files(tmp_path):
+    fixture = RF.write_nyuv2_raw(tmp_path / "raw")
+    cache = tmp_path / "cache"
+    source = NYUv2RawDataModule(fixture.root, cache_dir=cache, val_fraction=0).discover("train").source
+    small = NYUv2RawDataModule(fixture.root, cache_dir=cache, val_fraction=0,
+                               image_size=(128, 160)).discover("train").source
+    assert source.load(0).sensor.shape == (256, 320) and small.load(0).sensor.shape == (128, 160)
+    assert len(_cache_files(cache)) == 2  # one entry per setting, side by side
+    frame = source.frames[0]
+    changed = fixture.raw[frame.name].copy()
+    changed[changed != 2047] += 40  # every reading farther away
+    RF.write_kinect_pgm(frame.depth, changed)
+    os.utime(frame.depth, ns=(1, 1))  # a new modification time, whatever the clock's resolution
+    reread = source.load(0)
+    rgb, depth = read_raw_pair(frame.rgb, frame.depth)
+    np.testing.assert_array_equal(reread.sensor, crop_and_resize(rgb, (depth,), PAPER_CROP, (256, 320),
+                                                                 "bilinear")[1][0])
+    assert len(_cache_files(cache)) == 3
+
+
+def test_damaged_or_foreign_cache_files_are_recomputed_and_rewritten(raw_root, tmp_path):
+    source = NYUv2RawDataModule(raw_root.root, cache_dir=tmp_path, val_fraction=0).discover("train").source
+    expected = [source.load(i).sensor for i in (0, 1)]
+    first, second = (source.cache.path(source.cache.key(source.frames[i])) for i in (0, 1))
+    F.truncate_file(first)
+    second.write_bytes(first.read_bytes())  # a file of another frame (and truncated) at this path
+    assert source.cache.load(source.frames[0]) is None and source.cache.load(source.frames[1]) is None
+    for index in (0, 1):
+        np.testing.assert_array_equal(source.load(index).sensor, expected[index])
+        np.testing.assert_array_equal(source.cache.load(source.frames[index])[1], expected[index])
+
+
+def test_cache_is_safe_with_several_workers_writing_at_once(raw_root, tmp_path):
+    data = NYUv2RawDataModule(raw_root.root, cache_dir=tmp_path, val_fraction=0, batch_size=2, num_workers=2,
+                              persistent_workers=False, emulator="none", drop_last=False)
+    loader = data.train_dataloader()
+    dataset = data.datasets["train"]
+    context = multiprocessing.get_context("fork")
+    with context.Pool(2) as pool:  # two processes fill the same empty cache with the same frames
+        pool.map(dataset.source.load, [index for index in range(len(dataset)) for _ in range(2)])
+    files = _cache_files(tmp_path)
+    assert len(files) == len(dataset) == 7 and not any(".partial" in f for f in files)
+    plain = NYUv2RawDataModule(raw_root.root, val_fraction=0).discover("train").source
+    served = [sample for batch in loader for sample in zip(batch["name"], batch["gt"])]
+    assert len(served) == 7
+    for name, gt in served:
+        index = next(i for i in range(len(plain)) if plain.name(i) == name)
+        np.testing.assert_array_equal(gt[0].numpy(), plain.load(index).sensor)
+
+
+def test_unwritable_cache_dir_names_the_file_and_the_fix(raw_root, tmp_path):
+    blocked = tmp_path / "cache"
+    blocked.write_text("a file where the cache folder should be")
+    source = NYUv2RawDataModule(raw_root.root, cache_dir=blocked, val_fraction=0).discover("train").source
+    with pytest.raises(OSError, match=rf"{blocked}/[0-9a-f]{{2}}/.*\.npz: cannot write the NYUv2 raw frame cache "
+                                      rf".* free space in cache_dir {blocked}, make it writable, or pass cache_dir=None"):
+        source.load(0)

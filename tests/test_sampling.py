@@ -474,6 +474,20 @@ def test_disk_cache_is_shared_between_cache_objects(tmp_path) -> None:
     assert (third.disk_hits, third.misses) == (0, 1)
 
 
+def test_a_folder_as_cache_is_a_shared_disk_tier_that_config_files_can_name(tmp_path) -> None:
+    rgb, depth = embedded_sample()
+    for name in ("felzenszwalb", "quickshift", "slic"):
+        folder = tmp_path / name
+        first = build_emulator(name, cache=str(folder))
+        cache = first.stages[0].cache
+        assert isinstance(cache, SegmentationCache) and cache.directory == folder
+        want = first(rgb, depth, seeded_rng(0, 1), key="scene/frame_1")
+        assert cache.misses == 1 and len(list(folder.glob("*.npz"))) == 1
+        worker = pickle.loads(pickle.dumps(build_emulator(name, cache=folder)))  # a DataLoader worker's copy
+        np.testing.assert_array_equal(worker(rgb, depth, seeded_rng(0, 1), key="scene/frame_1"), want)
+        assert (worker.stages[0].cache.disk_hits, worker.stages[0].cache.misses) == (1, 0)
+
+
 def test_emulators_pickle_with_an_empty_cache() -> None:
     rgb, depth = embedded_sample()
     emulator = build_emulator("felzenszwalb", cache=SegmentationCache())

@@ -18,13 +18,19 @@ Training is the paper's no-ground-truth way: input = an emulated sensor made fro
 depth, target = the raw depth. Validation holds out a seeded share of the synchronised frames.
 The test set stays the 654 labeled test frames (real ``rawDepths`` in, ``depths`` as ground
 truth), read from ``labelled_root``.
+
+Undistortion and registration cost 0.2 to 0.4 s per frame on one core, far below what a GPU
+trains on; ``cache_dir`` keeps each frame once processed (:class:`FrameCache`), so later epochs,
+other workers, other ranks and later runs read it back in about a millisecond.
 """
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import random
 import re
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +40,7 @@ import cv2
 import h5py
 import numpy as np
 
+from dmzoo.atomic import write_atomically
 from dmzoo.data.augment import AugmentationConfig
 from dmzoo.data.base import DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split
 from dmzoo.data.io import DataError, DepthInterpolation, read_rgb, require_dir, require_file
@@ -319,21 +326,96 @@ def split_validation(frames: Sequence[RawFrame], fraction: float, seed: int) -> 
     return [f for f in frames if f.name not in held], [f for f in frames if f.name in held]
 
 
+CACHE_VERSION = 1
+"""Part of every :class:`FrameCache` key: bump it when :func:`read_raw_pair` or the crop and
+resize change what they return, so that no cache serves frames made the old way."""
+
+
+def _file_identity(path: Path) -> tuple[str, int, int]:
+    """(absolute path, size in bytes, modification time in ns): a changed or replaced file gets a new key."""
+    stat = path.stat()
+    return os.path.abspath(path), stat.st_size, stat.st_mtime_ns
+
+
+class FrameCache:
+    """Processed raw frames on disk: one uncompressed ``.npz`` per frame, shared by every process.
+
+    A frame's key is :data:`CACHE_VERSION`, the processing settings (crop, working size, depth
+    interpolation) and the path, size and modification time of its two source files (no pixel is
+    read to look a frame up). Files are named by a digest of the key under 256 sub-folders and
+    hold the key, which a lookup compares, so a stale or foreign file is recomputed, never
+    served. Writes are atomic (:func:`dmzoo.atomic.write_atomically`, a unique temporary per
+    writer): DataLoader workers and DDP ranks that process one frame at once each write the same
+    content, and a reader sees a complete file or none. An unreadable or damaged file counts as
+    missing and is rewritten. A cached frame equals the uncached one bit for bit.
+    """
+
+    def __init__(self, directory: str | os.PathLike, image_size: tuple[int, int],
+                 interpolation: DepthInterpolation) -> None:
+        self.directory = Path(directory)
+        self.image_size = (int(image_size[0]), int(image_size[1]))
+        self.settings = (CACHE_VERSION, PAPER_CROP, self.image_size, interpolation)
+
+    def key(self, frame: RawFrame) -> bytes:
+        return repr((self.settings, _file_identity(frame.rgb), _file_identity(frame.depth))).encode()
+
+    def path(self, key: bytes) -> Path:
+        digest = hashlib.blake2b(key, digest_size=16).hexdigest()
+        return self.directory / digest[:2] / f"{digest}.npz"
+
+    def load(self, frame: RawFrame) -> tuple[np.ndarray, np.ndarray] | None:
+        """The cached (rgb, depth) of ``frame``, or None when it has no valid entry (or a source
+        file is missing: reading it then names the file)."""
+        try:
+            key = self.key(frame)
+            with np.load(self.path(key), allow_pickle=False) as stored:
+                if stored["key"].tobytes() != key:
+                    return None
+                rgb, depth = stored["rgb"], stored["depth"]
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+            return None
+        if (rgb.shape, rgb.dtype, depth.shape, depth.dtype) != ((*self.image_size, 3), np.uint8,
+                                                                self.image_size, np.float32):
+            return None
+        return rgb, depth
+
+    def save(self, frame: RawFrame, rgb: np.ndarray, depth: np.ndarray) -> None:
+        key = self.key(frame)
+        path = self.path(key)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_atomically(path, lambda handle: np.savez(handle, key=np.frombuffer(key, np.uint8),
+                                                           rgb=rgb, depth=depth))
+        except OSError as error:
+            raise OSError(f"{path}: cannot write the NYUv2 raw frame cache ({error}); free space in "
+                          f"cache_dir {self.directory}, make it writable, or pass cache_dir=None") from error
+
+
 class NYUv2RawSource(FrameListSource):
-    """Synchronised raw pairs, cropped and resized like the labeled semi-dense protocol; no ground truth."""
+    """Synchronised raw pairs, cropped and resized like the labeled semi-dense protocol; no ground truth.
+
+    With ``cache`` each frame is processed once and read back from it afterwards.
+    """
 
     has_gt = False
 
     def __init__(self, frames: Sequence[RawFrame], image_size: tuple[int, int],
-                 interpolation: DepthInterpolation) -> None:
+                 interpolation: DepthInterpolation, cache: FrameCache | None = None) -> None:
         super().__init__(frames)
         self.image_size = image_size
         self.interpolation = interpolation
+        self.cache = cache
 
     def load(self, index: int) -> RawSample:
         frame = self.frames[index]
-        rgb, depth = read_raw_pair(frame.rgb, frame.depth)
-        rgb, (depth,) = crop_and_resize(rgb, (depth,), PAPER_CROP, self.image_size, self.interpolation)
+        cached = self.cache.load(frame) if self.cache is not None else None
+        if cached is not None:
+            rgb, depth = cached
+        else:
+            rgb, depth = read_raw_pair(frame.rgb, frame.depth)
+            rgb, (depth,) = crop_and_resize(rgb, (depth,), PAPER_CROP, self.image_size, self.interpolation)
+            if self.cache is not None:
+                self.cache.save(frame, rgb, depth)
         return RawSample(name=frame.name, rgb=rgb, sensor=depth, gt=None, key=os.fspath(frame.rgb))
 
 
@@ -365,6 +447,10 @@ class NYUv2RawDataModule(DepthDataModule):
             points of rawDepths in).
         augment: training augmentation; off by default, as in the paper.
         emulator, emulator_kwargs: the sensor emulator (default Felzenszwalb, as the paper).
+        cache_dir: a folder for the processed train and val frames (:class:`FrameCache`, about
+            0.57 MB per 256x320 frame); None processes every frame on every visit. One folder
+            serves every worker, rank and run, and several settings side by side.
+            ``dmzoo verify-data nyuv2_raw ROOT -o cache_dir=DIR`` fills it ahead of training.
         **kwargs: shared options of :class:`~dmzoo.data.base.DepthDataModule`.
     """
 
@@ -377,7 +463,8 @@ class NYUv2RawDataModule(DepthDataModule):
                  depth_interpolation: DepthInterpolation = "bilinear", input_mode: str = "emulate_from_sensor",
                  eval_input_mode: str = "sensor", emulator: Any = "felzenszwalb",
                  emulator_kwargs: dict[str, Any] | None = None,
-                 augment: bool | AugmentationConfig | Mapping[str, Any] = False, **kwargs: Any) -> None:
+                 augment: bool | AugmentationConfig | Mapping[str, Any] = False,
+                 cache_dir: str | os.PathLike | None = None, **kwargs: Any) -> None:
         super().__init__(root, input_mode=input_mode, eval_input_mode=eval_input_mode, emulator=emulator,
                          emulator_kwargs=emulator_kwargs, augment=augment, **kwargs)
         if self.input_mode != "emulate_from_sensor":
@@ -405,6 +492,7 @@ class NYUv2RawDataModule(DepthDataModule):
         self.exclude_test_scenes = labelled_root is not None if exclude_test_scenes is None else exclude_test_scenes
         self.image_size: tuple[int, int] = size  # type: ignore[assignment]
         self.depth_interpolation = depth_interpolation
+        self.cache = None if cache_dir is None else FrameCache(cache_dir, size, depth_interpolation)
         self._index: tuple[list[RawFrame], list[Problem]] | None = None
 
     @property
@@ -464,4 +552,4 @@ class NYUv2RawDataModule(DepthDataModule):
         frames, problems = self.index()
         train, val = split_validation(frames, self.val_fraction, self.split_seed)
         return Discovery(NYUv2RawSource(train if split == "train" else val, self.image_size,
-                                        self.depth_interpolation), list(problems))
+                                        self.depth_interpolation, self.cache), list(problems))

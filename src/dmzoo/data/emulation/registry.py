@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import inspect
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -12,16 +13,24 @@ from dmzoo.data.emulation.emulators import (BlurredNoiseCorruption, ComposeEmula
                                             SegmentAreaMasking, UniformPointSampling, UniformSpatter)
 from dmzoo.data.emulation.segmenters import FelzenszwalbSegmenter, QuickshiftSegmenter, Segmenter, SlicSegmenter
 
+CacheSpec = SegmentationCache | str | os.PathLike | None
+"""A segmenting emulator's ``cache``: a :class:`SegmentationCache`, a folder (a cache with that
+on-disk tier, which every DataLoader worker, rank and later run shares: a plain value that a
+config file can give), or None (the process-wide memory cache)."""
+
+
 def segment_then_spatter(segmenter: Segmenter, area_threshold: ValueOrRange, noise_rate: ValueOrRange,
-                         cache: SegmentationCache | None) -> ComposeEmulators:
+                         cache: CacheSpec) -> ComposeEmulators:
     """The paper's ``z_n(z_g(t))`` with ``segmenter`` for ``z_g``."""
+    if isinstance(cache, (str, os.PathLike)):
+        cache = SegmentationCache(directory=cache)
     return ComposeEmulators(SegmentAreaMasking(segmenter, area_threshold, cache), UniformSpatter(noise_rate))
 
 
 def _felzenszwalb(scale: float = 100.0, sigma: float = 0.8, min_size: int = 20,
                   area_threshold: ValueOrRange = FELZENSZWALB_AREA_THRESHOLD,
                   noise_rate: ValueOrRange = NOISE_RATE,
-                  cache: SegmentationCache | None = None) -> ComposeEmulators:
+                  cache: CacheSpec = None) -> ComposeEmulators:
     return segment_then_spatter(FelzenszwalbSegmenter(scale=scale, sigma=sigma, min_size=min_size),
                                 area_threshold, noise_rate, cache)
 
@@ -29,14 +38,14 @@ def _felzenszwalb(scale: float = 100.0, sigma: float = 0.8, min_size: int = 20,
 def _quickshift(ratio: float = 1.0, kernel_size: float = 5.0, max_dist: float = 10.0,
                 sigma: float = 0.0, area_threshold: ValueOrRange = QUICKSHIFT_AREA_THRESHOLD,
                 noise_rate: ValueOrRange = NOISE_RATE,
-                cache: SegmentationCache | None = None) -> ComposeEmulators:
+                cache: CacheSpec = None) -> ComposeEmulators:
     segmenter = QuickshiftSegmenter(ratio=ratio, kernel_size=kernel_size, max_dist=max_dist, sigma=sigma)
     return segment_then_spatter(segmenter, area_threshold, noise_rate, cache)
 
 
 def _slic(n_segments: int = 400, compactness: float = 10.0, sigma: float = 0.0,
           area_threshold: ValueOrRange = SLIC_AREA_THRESHOLD, noise_rate: ValueOrRange = NOISE_RATE,
-          cache: SegmentationCache | None = None) -> ComposeEmulators:
+          cache: CacheSpec = None) -> ComposeEmulators:
     return segment_then_spatter(SlicSegmenter(n_segments=n_segments, compactness=compactness, sigma=sigma),
                                 area_threshold, noise_rate, cache)
 
@@ -77,7 +86,8 @@ def build_emulator(name: str, **kwargs: Any) -> Emulator:
 
     * ``felzenszwalb`` (paper default): ``z_n(z_g)`` with Felzenszwalb segments; kwargs
       ``scale, sigma, min_size`` (:class:`FelzenszwalbSegmenter`), ``area_threshold``
-      (fraction of the image), ``noise_rate``, ``cache``.
+      (fraction of the image), ``noise_rate``, ``cache`` (a :class:`SegmentationCache` or a
+      folder for its on-disk tier, :data:`CacheSpec`).
     * ``quickshift``: kwargs ``ratio, kernel_size, max_dist, sigma, area_threshold, noise_rate,
       cache``.
     * ``slic``: kwargs ``n_segments, compactness, sigma, area_threshold, noise_rate, cache``.
