@@ -16,7 +16,8 @@ seeks; for ``stray`` that means decoding from the previous keyframe). Then it ti
 ``dm_lrn_b0`` forward pass (batch 1, eval, no gradient) at each layout's frame size on this
 machine, so the last column says how many model passes one second of reading feeds.
 
-Run: ``python benchmarks/capture_reading.py`` (``--help`` for options). Wall clocks
+Run: ``python benchmarks/capture_reading.py`` (``--help`` for options; ``--quick``: tiny captures,
+seconds). Wall clocks
 (``time.perf_counter``); on a GPU, CUDA is synchronised before every reading.
 """
 from __future__ import annotations
@@ -38,8 +39,10 @@ import dmzoo  # noqa: E402
 from dmzoo.data.layouts import open_capture  # noqa: E402
 
 
-def write_captures(folder: Path, frames: int) -> list[fixtures.Capture]:
-    """One capture per layout at its real resolution."""
+def write_captures(folder: Path, frames: int, real: bool = True) -> list[fixtures.Capture]:
+    """One capture per layout at its real resolution, or (``real=False``) at the fixtures' tiny one."""
+    if not real:
+        return [writer(folder / layout, frames) for layout, writer in fixtures.WRITERS.items()]
     return [
         fixtures.write_tum(folder, frames, size=(480, 640), textured=True),
         fixtures.write_redwood(folder / "redwood", frames, size=(480, 640), textured=True),
@@ -93,10 +96,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frames", type=int, default=30, help="frames per synthetic capture")
     parser.add_argument("--model-runs", type=int, default=3, help="timed forward passes per frame size")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--quick", action="store_true",
+                        help="2 frames per capture at the fixtures' tiny sizes, 1 forward pass: checks that it runs")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.frames, args.model_runs = 2, 1
     device = torch.device(args.device)
     with tempfile.TemporaryDirectory() as folder:
-        captures = write_captures(Path(folder), args.frames)
+        captures = write_captures(Path(folder), args.frames, real=not args.quick)
         rows = [(capture.layout, *reading_rates(capture, seed)) for seed, capture in enumerate(captures)]
     model_rates = {size: forward_rate(size, args.model_runs, device) for size in sorted({row[4] for row in rows})}
     print(f"torch threads: {torch.get_num_threads()}, model device: {args.device}, {args.frames} frames per capture")

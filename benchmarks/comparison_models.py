@@ -11,6 +11,7 @@ table gives each model's median times and their ratios to the reference model (D
 
     python benchmarks/comparison_models.py                       # 2 x 256 x 320, under 10 minutes on 2 cores
     python benchmarks/comparison_models.py --batch 8 --rounds 5 --pipeline ours
+    python benchmarks/comparison_models.py --quick               # seconds: checks that it runs
 """
 from __future__ import annotations
 
@@ -51,7 +52,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch", type=int, default=2)
     parser.add_argument("--size", type=int, nargs=2, default=(256, 320))
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--quick", action="store_true", help="batch 1 at 64x96, 1 round: checks that it runs")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.batch, args.size, args.rounds = 1, (64, 96), 1
     if args.reference not in args.models:
         parser.error(f"--reference {args.reference} must be one of --models")
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")

@@ -1,135 +1,246 @@
-"""Data-loading throughput against the ``dm_lrn_b4`` training step rate, measured in one run.
+"""Can every DataModule keep a GPU training DM-LRN-B4 busy? Frames per second per worker, with 8 workers, and the GPU's.
 
-Can the DataModules keep a DM-LRN busy? This script writes two fixtures into a temporary
-folder with the real file formats (``tests/fixtures/datasets.py``):
+For every DataModule of dmzoo this writes a fixture in the real file formats and sizes
+(``tests/fixtures``) into a temporary folder and times two epochs of its ``train_dataloader()``:
+Matterport3D, ScanNet, NYUv2 labelled (semi-dense, and the sparse protocol from the labelled file
+and from Ma & Karaman's h5 files), NYUv2 raw (without caches, with ``cache_dir``, and with
+``cache_dir`` plus a segmentation disk cache), KITTI, an ``rgb/ depth/ gt/`` folder, the embedded
+sample, and ``RGBDFolderDataModule(layout=...)`` for each capture layout of
+``dmzoo.data.layouts.LAYOUTS`` that has a fixture writer (a layout without one is named and
+skipped).
 
-* Matterport3D (Huang et al. layout, 256x320 JPEG + two 16-bit PNGs per frame), loaded in
-  ``sensor`` mode with the default training augmentation;
-* NYUv2 (a MATLAB v7.3 labeled ``.mat``), loaded with the paper's protocol: crop, bilinear
-  resize to 256x320, Felzenszwalb sensor emulation (``emulate_from_sensor``).
+The loaders run with ``num_workers=0`` and torch, OpenCV and BLAS at one thread, so this process
+does the work of one DataLoader worker on one core; rates are frames per CPU-second of the
+process (another job on a shared machine then does not lower them). Epoch 1 starts with every
+cache empty; epoch 2 is the steady state. Emulated inputs (``emulate_*`` modes) get a
+segmentation cache without its memory tier (a real epoch does not fit in it) and with a disk tier
+in the temporary folder (``emulator_kwargs={"cache": FOLDER}`` in a config): epoch 1 pays the
+segmentation, epoch 2 reads it back. "8 workers" is 8 times epoch 2's rate: eight free cores,
+workers sharing nothing but the disk.
 
-and times full training epochs of each ``train_dataloader`` with 0 and 2 worker processes
-(persistent workers): epoch 1 is cold (workers start, the segmentation cache is empty), epoch 2
-is the steady state. With 0 workers the same loader is also timed with torch's
-``default_collate`` instead of dmzoo's NumPy collate (the reference path). Then it times ``dm_lrn_b4`` training steps (forward, log-L1 loss,
-backward, Adam) at 256x320 on this machine, so the last column says how many model steps'
-worth of images one second of loading provides.
+The GPU's rate: the training FLOPs of one DM-LRN-B4 frame, three times its forward's
+(``torch.utils.flop_counter``: forward, and backward's two products per layer), against a
+sustained bf16 throughput, ``--gpu-tflops`` (989.4: an H100 SXM's dense bf16 tensor-core peak)
+times ``--gpu-utilisation`` (0.03: EfficientNet-style networks, whose depthwise convolutions and
+full-resolution decoder are memory-bound, reach a few percent of that peak). Frames of another
+size than 256x320 cost in proportion to their pixels. ``--gpu-fps`` replaces the estimate by a
+measured rate at 256x320 (``benchmarks/gpu.py`` prints one). The last line compares NYUv2 raw with
+and without its caches and names every pipeline that 8 workers cannot keep up with.
 
-Run: ``python benchmarks/dataloading.py`` (``--help`` for options). Timings use wall clocks
-(``time.perf_counter``); on a GPU, CUDA is synchronised before every reading.
+    python benchmarks/dataloading.py              # about 5 minutes on a 2-core CPU
+    python benchmarks/dataloading.py --quick      # tiny fixtures, seconds: checks that it runs
 """
 from __future__ import annotations
 
-import argparse
-import statistics
-import sys
-import tempfile
-import time
-from pathlib import Path
+import os
 
-import torch
-from torch.utils.data import DataLoader, default_collate
+for _variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from fixtures import captures  # noqa: E402
 from fixtures import datasets as fixtures  # noqa: E402
+from fixtures.nyuv2_raw import write_nyuv2_raw_sequence  # noqa: E402
 
-from dmzoo.data.matterport import MatterportDataModule  # noqa: E402
-from dmzoo.data.nyuv2 import NYUv2DataModule  # noqa: E402
+import dmzoo  # noqa: E402
+from dmzoo.data import (KittiDepthCompletionDataModule, MatterportDataModule, MotorcycleDataModule,  # noqa: E402
+                        NYUv2DataModule, NYUv2RawDataModule, RGBDFolderDataModule, ScanNetDataModule)
+from dmzoo.data.emulation import SegmentationCache  # noqa: E402
+from dmzoo.data.layouts import LAYOUTS  # noqa: E402
+
+PAPER_PIXELS = 256 * 320
+WORKERS = 8
 
 
-def time_epochs(datamodule, epochs: int, torch_collate: bool = False) -> list[float]:
-    """Samples per second of each full pass over the training loader.
+@dataclass
+class Pipeline:
+    """One row: a DataModule built by ``build(folder)`` (``folder``: this row's own cache folder);
+    ``real_size``: False where the fixture's frames are too small for the GPU's rate to mean anything."""
 
-    ``torch_collate`` swaps dmzoo's NumPy collate for ``torch.utils.data.default_collate`` (the
-    reference path) in an otherwise identical loader.
-    """
+    name: str
+    build: Callable[[Path], object]
+    real_size: bool = True
+
+
+def segmentation_cache(folder: Path) -> dict:
+    """``emulator_kwargs`` for a segmenting emulator: no memory tier, a disk tier in ``folder``."""
+    return {"cache": SegmentationCache(max_bytes=0, directory=folder / "segments")}
+
+
+ROSBAG_FIXTURE = "rosbag"
+"""The layout whose fixture writer (tests/fixtures/rosbags.py) has only its own 12x16 frames."""
+
+
+def capture_writers(quick: bool) -> dict[str, Callable[[Path, int], Path]]:
+    """Layout -> ``write(folder, frames) -> capture root``; the real sizes unless ``quick``."""
+    real = {"tum": {"size": (480, 640)}, "redwood": {"size": (480, 640)},
+            "stray": {"video_size": (1440, 1920), "depth_size": (192, 256), "gop": 30},
+            "arkitscenes": {"size": (192, 256)},
+            "scannet_sens": {"color_size": (968, 1296), "depth_size": (480, 640)}}
+    writers = {}
+    for layout, writer in captures.WRITERS.items():
+        options = {} if quick or layout not in real else {**real[layout], "textured": True}
+        writers[layout] = lambda folder, frames, writer=writer, options=options: writer(folder, frames,
+                                                                                        **options).root
+
+    def rosbag(folder: Path, frames: int) -> Path:  # the fixture's own 12x16 frames, at any setting
+        from fixtures.rosbags import write_bag
+
+        folder.mkdir(parents=True)
+        write_bag(folder / "capture.bag", "ros1", frames)
+        return folder
+
+    writers[ROSBAG_FIXTURE] = rosbag
+    return writers
+
+
+def pipelines(root: Path, args: argparse.Namespace) -> list[Pipeline]:
+    """Write every fixture under ``root`` and return the rows to time."""
+    frames, batch, quick = args.frames, args.batch_size, args.quick
+    common = {"batch_size": batch, "num_workers": 0}
+    rows = []
+
+    fixtures.write_matterport(root / "matterport", extra_train=max(frames - 3, 0), smooth=True)
+    rows.append(Pipeline("Matterport3D, sensor + augment", lambda _: MatterportDataModule(
+        root / "matterport", augment=True, **common)))
+
+    scannet_sizes = {"color_size": (96, 128), "depth_size": (48, 64)} if quick else {}
+    fixtures.write_scannet(root / "scannet", {"scene0000_00": frames, "scene0001_00": 2}, **scannet_sizes)
+    rows.append(Pipeline("ScanNet, sensor", lambda _: ScanNetDataModule(root / "scannet", test_fraction=0.5,
+                                                                        **common), real_size=not quick))
+
+    fixtures.write_nyuv2_labeled(root / "nyu", count=frames, train=tuple(range(1, frames + 1)), test=(1,))
+    rows.append(Pipeline("NYUv2 labelled, felzenszwalb", lambda folder: NYUv2DataModule(
+        root / "nyu", emulator="felzenszwalb", emulator_kwargs=segmentation_cache(folder), **common)))
+    rows.append(Pipeline("NYUv2 labelled, sparse 500 points", lambda _: NYUv2DataModule(
+        root / "nyu", protocol="sparse", **common)))
+    fixtures.write_nyuv2_sparse(root / "nyu_h5", train={"bedroom_0001": frames}, val=1)
+    rows.append(Pipeline("NYUv2 sparse, Ma & Karaman h5", lambda _: NYUv2DataModule(
+        root / "nyu_h5", protocol="sparse", sparse_source="ma_karaman", **common)))
+
+    write_nyuv2_raw_sequence(root / "nyu_raw", frames)
+    raw = {"val_fraction": 0, "emulator": "felzenszwalb", **common}
+    rows.append(Pipeline("NYUv2 raw, no caches", lambda _: NYUv2RawDataModule(
+        root / "nyu_raw", emulator_kwargs={"cache": SegmentationCache(max_bytes=0)}, **raw)))
+    rows.append(Pipeline("NYUv2 raw, cache_dir", lambda folder: NYUv2RawDataModule(
+        root / "nyu_raw", cache_dir=folder / "frames", emulator_kwargs={"cache": SegmentationCache(max_bytes=0)},
+        **raw)))
+    rows.append(Pipeline("NYUv2 raw, cache_dir + segments", lambda folder: NYUv2RawDataModule(
+        root / "nyu_raw", cache_dir=folder / "frames", emulator_kwargs=segmentation_cache(folder), **raw)))
+
+    kitti_size = (64, 256) if quick else (375, 1242)
+    fixtures.write_kitti(root / "kitti", root / "kitti_raw", frame_size=kitti_size)
+    rows.append(Pipeline("KITTI, sensor, crop + flip", lambda _: KittiDepthCompletionDataModule(
+        root / "kitti", root / "kitti_raw", train_crop=(32, 128) if quick else (256, 1216), **common),
+        real_size=not quick))
+
+    fixtures.write_rgbd_folder(root / "folder", frames, size=(48, 64) if quick else (480, 640), with_gt=True)
+    rows.append(Pipeline("folder rgb/ depth/ gt/, sensor", lambda _: RGBDFolderDataModule(
+        root / "folder", val_fraction=0, **common), real_size=not quick))
+
+    crop = (48, 64) if quick else (256, 320)
+    rows.append(Pipeline("embedded sample, felzenszwalb", lambda folder: MotorcycleDataModule(
+        crop_size=crop, batch_size=batch, samples_per_epoch=frames, emulator_kwargs=segmentation_cache(folder)),
+        real_size=not quick))
+
+    writers = capture_writers(quick)
+    for layout in LAYOUTS:
+        if layout not in writers:
+            print(f"capture layout {layout!r}: skipped, no fixture writer (add one to tests/fixtures/captures.py "
+                  f"WRITERS)")
+            continue
+        capture = writers[layout](root / "captures" / layout, frames)
+        rows.append(Pipeline(f"capture {layout}, felzenszwalb", lambda folder, layout=layout, capture=capture:
+                             RGBDFolderDataModule(capture, layout=layout, val_fraction=0,
+                                                  emulator_kwargs=segmentation_cache(folder), **common),
+                             real_size=not quick and layout != ROSBAG_FIXTURE))
+    return rows
+
+
+def epoch_rates(datamodule, epochs: int) -> tuple[list[float], tuple[int, int]]:
+    """Frames per CPU-second of each full pass over the training loader, and the frame (H, W)."""
     loader = datamodule.train_dataloader()
-    if torch_collate:
-        loader = DataLoader(loader.dataset, batch_size=loader.batch_size, shuffle=True, drop_last=loader.drop_last,
-                            num_workers=loader.num_workers, persistent_workers=loader.persistent_workers,
-                            collate_fn=default_collate)
     rates = []
     for _ in range(epochs):
-        start, count = time.perf_counter(), 0
+        start, count = time.process_time(), 0
         for batch in loader:
             count += batch["rgb"].shape[0]
-        rates.append(count / (time.perf_counter() - start))
-    del loader
-    return rates
+            size = tuple(batch["rgb"].shape[-2:])
+        rates.append(count / (time.process_time() - start))
+    return rates, size
 
 
-def model_step_rate(batch_size: int, steps: int, device: torch.device) -> float:
-    """Images per second of ``dm_lrn_b4`` training steps at 256x320 (median over ``steps``)."""
-    import dmzoo
-
-    model = dmzoo.create_model("dm_lrn_b4").to(device).train()
-    optimiser = torch.optim.Adam(model.parameters(), lr=1e-4)
-    rgb = torch.rand(batch_size, 3, 256, 320, device=device)
-    gt = torch.rand(batch_size, 1, 256, 320, device=device) * 4 + 0.5
-    depth = gt * (torch.rand_like(gt) > 0.3)
-
-    def step() -> None:
-        optimiser.zero_grad(set_to_none=True)
-        log_depth = model(rgb, depth)
-        loss = (log_depth - gt.log()).abs().mean()
-        loss.backward()
-        optimiser.step()
-
-    step()  # warm-up
-    times = []
-    for _ in range(steps):
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        step()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        times.append(time.perf_counter() - start)
-    return batch_size / statistics.median(times)
+def gpu_rate(args: argparse.Namespace) -> tuple[float, str]:
+    """(DM-LRN-B4 training frames per second at 256x320 on the GPU, how it was found)."""
+    if args.gpu_fps:
+        return args.gpu_fps, f"GPU rate {args.gpu_fps:.0f} frames/s at 256x320, as given (--gpu-fps)"
+    size = (64, 80) if args.quick else (256, 320)  # FLOPs grow with the pixels; --quick counts a small frame
+    forward = dmzoo.create_model("dm_lrn_b4").forward_gflop(size) * PAPER_PIXELS / (size[0] * size[1])
+    sustained = args.gpu_tflops * args.gpu_utilisation
+    rate = sustained * 1e3 / (3 * forward)
+    counted = "" if size == (256, 320) else f", counted at {size[0]}x{size[1]} and scaled by pixels"
+    return rate, (f"GPU rate: dm_lrn_b4 trains on 3 x {forward:.2f} = {3 * forward:.1f} GFLOP per 256x320 frame "
+                  f"(torch.utils.flop_counter forward x3 for forward + backward{counted}); assumed sustained bf16 "
+                  f"{args.gpu_tflops:.1f} TFLOP/s x {args.gpu_utilisation:.0%} utilisation = {sustained:.1f} TFLOP/s "
+                  f"-> {rate:.0f} frames/s at 256x320, in proportion to pixels at other sizes")
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--matterport-frames", type=int, default=64)
-    parser.add_argument("--nyu-frames", type=int, default=32)
-    parser.add_argument("--batch-size", type=int, default=8)
-    parser.add_argument("--workers", type=int, nargs="+", default=[0, 2])
+    parser.add_argument("--frames", type=int, default=16, help="training frames per fixture")
+    parser.add_argument("--batch-size", type=int, default=4)
     parser.add_argument("--epochs", type=int, default=2)
-    parser.add_argument("--model-batch", type=int, default=4)
-    parser.add_argument("--model-steps", type=int, default=2)
-    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--gpu-tflops", type=float, default=989.4,
+                        help="the GPU's dense bf16 peak, TFLOP/s (989.4: H100 SXM)")
+    parser.add_argument("--gpu-utilisation", type=float, default=0.03,
+                        help="share of that peak DM-LRN-B4 training sustains")
+    parser.add_argument("--gpu-fps", type=float, help="a measured DM-LRN-B4 training rate at 256x320 instead")
+    parser.add_argument("--quick", action="store_true", help="4 frames per tiny fixture, batch 2: checks that it runs")
     args = parser.parse_args(argv)
-
+    if args.quick:
+        args.frames, args.batch_size = 4, 2
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    rows = []
     with tempfile.TemporaryDirectory(prefix="dmzoo_bench_") as folder:
         root = Path(folder)
-        fixtures.write_matterport(root / "matterport", extra_train=args.matterport_frames - 3, smooth=True)
-        count = args.nyu_frames
-        fixtures.write_nyuv2_labeled(root / "nyu", count=count, train=tuple(range(1, count + 1)), test=(1,))
-        rows = []
-        for name, build in (
-            ("Matterport3D sensor + augment", lambda w: MatterportDataModule(
-                root / "matterport", batch_size=args.batch_size, num_workers=w)),
-            ("NYUv2 crop/resize + felzenszwalb", lambda w: NYUv2DataModule(
-                root / "nyu", batch_size=args.batch_size, num_workers=w)),
-        ):
-            for workers in args.workers:
-                rows.append((name, workers, time_epochs(build(workers), args.epochs)))
-                if workers == 0:
-                    rows.append(("  same, torch default_collate", workers,
-                                 time_epochs(build(workers), args.epochs, torch_collate=True)))
-    model_rate = model_step_rate(args.model_batch, args.model_steps, torch.device(args.device))
-
-    print(f"torch threads: {torch.get_num_threads()}, model device: {args.device}, "
-          f"loader batch {args.batch_size}, model batch {args.model_batch}, 256x320")
-    header = f"{'pipeline':<34} {'workers':>7} " + " ".join(f"{f'epoch {i + 1} img/s':>14}"
-                                                          for i in range(args.epochs)) + f" {'/ model rate':>13}"
+        for index, pipeline in enumerate(pipelines(root / "data", args)):
+            rates, size = epoch_rates(pipeline.build(root / "caches" / str(index)), args.epochs)
+            rows.append((pipeline.name, size, rates, pipeline.real_size))
+    rate, how = gpu_rate(args)
+    print(how)
+    print(f"one worker = this process, 1 thread, frames per CPU-second; {WORKERS} workers = {WORKERS} x epoch "
+          f"{args.epochs}; {args.frames} frames per fixture, batch {args.batch_size}")
+    header = (f"{'pipeline':<36} {'frame':>9} " + " ".join(f"{f'epoch {i + 1}':>8}" for i in range(args.epochs))
+              + f" {f'{WORKERS} workers':>10} {'GPU needs':>10} {'feeds':>7}")
     print(header)
     print("-" * len(header))
-    for name, workers, rates in rows:
-        print(f"{name:<34} {workers:>7} " + " ".join(f"{rate:>14.1f}" for rate in rates)
-              + f" {rates[-1] / model_rate:>12.1f}x")
-    print(f"{'dm_lrn_b4 training step':<34} {'-':>7} " + " ".join(f"{'-':>14}" for _ in range(args.epochs - 1))
-          + f" {model_rate:>14.2f} {1.0:>12.1f}x")
+    starved = []
+    for name, (height, width), rates, real_size in rows:
+        needed = rate * PAPER_PIXELS / (height * width)
+        supplied = WORKERS * rates[-1]
+        if supplied < needed and real_size:
+            starved.append(name)
+        verdict = f"{supplied / needed:>6.2f}x" if real_size else f"{'tiny':>7}"
+        print(f"{name:<36} {height:>4}x{width:<4} " + " ".join(f"{r:>8.1f}" for r in rates)
+              + f" {supplied:>10.0f} {needed:>10.0f} {verdict}")
+    steady = {name: rates[-1] for name, _, rates, _ in rows}
+    uncached, cached = steady["NYUv2 raw, no caches"], steady["NYUv2 raw, cache_dir + segments"]
+    print(f"NYUv2 raw per worker: cache_dir + segments {cached:.1f} frames/s vs no caches {uncached:.1f} "
+          f"({cached / uncached:.0f}x, cache_dir alone {steady['NYUv2 raw, cache_dir'] / uncached:.1f}x); "
+          f"{WORKERS} workers cannot feed the GPU: " + ("; ".join(starved) or "none")
+          + ("" if all(row[3] for row in rows) else " (rows marked tiny: fixture frames too small to judge)"))
 
 
 if __name__ == "__main__":

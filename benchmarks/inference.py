@@ -15,7 +15,7 @@ with random weights unless ``--checkpoint`` gives trained ones (e.g. ``make demo
 ``demo_out/checkpoints/last.ckpt``).
 
     python benchmarks/inference.py                  # batch 1 and 8 at 256x320
-    python benchmarks/inference.py --quick          # a few minutes on a 2-core CPU
+    python benchmarks/inference.py --quick          # about a minute on a 2-core CPU: checks that it runs
     python benchmarks/inference.py --checkpoint dm_lrn_b0=demo_out/checkpoints/last.ckpt
 
 Exports are cached (``--cache``), so only the first run pays them (30 to 60 s per model). The
@@ -229,7 +229,9 @@ def main() -> None:
                         help="where exports, int8 graphs and calibration frames are cached")
     parser.add_argument("--memory", action=argparse.BooleanOptionalAction, default=True,
                         help="measure each variant's peak memory (a fresh process per variant and model)")
-    parser.add_argument("--quick", action="store_true", help="batch 1 and 4 at 128x160, 3 rounds")
+    parser.add_argument("--quick", action="store_true",
+                        help="dm_lrn_b0, batch 1 and 2 at 64x80, 1 round, 2 calibration frames, one view, no memory "
+                             "column: checks that it runs (the exports still take a minute)")
     parser.add_argument("--worker", help=argparse.SUPPRESS)  # one variant's memory, in a fresh process
     args = parser.parse_args()
     if args.worker:
@@ -237,7 +239,8 @@ def main() -> None:
         worker(name, variant, batches, tuple(size), args)
         return
     if args.quick:
-        args.batches, args.size, args.repeats, args.views, args.calibration_frames = [1, 4], (128, 160), 3, 1, 4
+        args.models, args.batches, args.size, args.repeats = ["dm_lrn_b0"], [1, 2], (64, 80), 1
+        args.views, args.calibration_frames, args.memory = 1, 2, False
     size = tuple(args.size)
     checkpoints = dict(text.split("=", 1) for text in args.checkpoint)
     args.cache = args.cache.resolve()

@@ -13,7 +13,7 @@ first timed run) above its resident size at that moment. For the brute force, "N
 given analytically as the size of one N x N float32 matrix, N^2 * 4 bytes; the measured peak
 holds about 3 (L1: differences, sign, gradient) or 4 (L2) of them at once.
 
-Run: ``python benchmarks/losses.py`` (``--help`` for options).
+Run: ``python benchmarks/losses.py`` (``--help`` for options; ``--quick``: tiny cases, seconds).
 """
 
 from __future__ import annotations
@@ -125,6 +125,10 @@ def _model_case(case: dict) -> dict:
     return _measure(lambda: step(*full), case["repeats"])
 
 
+def _run_in_this_process(case: dict) -> dict:
+    return _model_case(case) if case["loss"] == "dm_lrn_b0 step" else _loss_case(case)
+
+
 def _run_in_fresh_process(case: dict) -> dict:
     result = subprocess.run(
         [sys.executable, __file__, "--worker", json.dumps(case)],
@@ -158,19 +162,27 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1,
                         help="torch intra-op threads for every case (default 1: on a shared CPU "
                              "2 OpenMP threads stall badly when another job holds a core)")
+    parser.add_argument("--quick", action="store_true",
+                        help="N = 500, one 32x64 size, the dm_lrn_b0 step at 64x80, batch 2, one run each, every "
+                             "case in this process (peaks then share it): checks that it runs")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.quick:
+        args.counts, args.sizes, args.model_sizes, args.batch = [500], [(32, 64), (64, 80)], [(64, 80)], 2
+        args.repeats = args.brute_repeats = args.model_repeats = 1
     if min(args.repeats, args.brute_repeats, args.model_repeats, args.threads) < 1:
         parser.error("--repeats, --brute-repeats, --model-repeats and --threads must be >= 1")
 
     if args.worker:
         case = json.loads(args.worker)
-        print(json.dumps(_model_case(case) if case["loss"] == "dm_lrn_b0 step" else _loss_case(case)))
+        print(json.dumps(_run_in_this_process(case)))
         return
+    run_case = _run_in_this_process if args.quick else _run_in_fresh_process
 
     model_sizes = args.sizes if args.model_sizes is None else args.model_sizes
     print(f"torch {torch.__version__}, {args.threads} thread(s), CPU, float32 NCHW; "
-          f"time = best of repeated runs after a warm-up; peak = rise of peak RSS in a fresh process")
+          f"time = best of repeated runs after a warm-up; peak = rise of peak RSS in "
+          + ("this process (--quick)" if args.quick else "a fresh process"))
 
     print("\n1) Exact pairwise losses, forward + backward, one image of N valid pixels")
     header = (f"{'loss':<16} {'N':>6} | {'fast ms':>9} {'fast MiB':>9} | {'brute ms':>9} "
@@ -180,8 +192,8 @@ def main() -> None:
     for name in ("pairwise_log_l1", "pairwise_log_l2"):
         for count in args.counts:
             base = {"loss": name, "batch": 1, "height": 1, "width": count, "threads": args.threads}
-            fast = _run_in_fresh_process({**base, "form": "fast", "repeats": args.repeats})
-            brute = _run_in_fresh_process({**base, "form": "brute", "repeats": args.brute_repeats})
+            fast = run_case({**base, "form": "fast", "repeats": args.repeats})
+            brute = run_case({**base, "form": "brute", "repeats": args.brute_repeats})
             nxn_mib = count * count * 4 / 2**20
             print(f"{name:<16} {count:>6} | {fast['seconds'] * 1e3:>9.3f} {fast['peak_mib']:>9.1f} | "
                   f"{brute['seconds'] * 1e3:>9.1f} {brute['peak_mib']:>9.1f} {nxn_mib:>9.0f} | "
@@ -195,10 +207,10 @@ def main() -> None:
         base = {"batch": args.batch, "height": height, "width": width, "threads": args.threads}
         step = None
         if (height, width) in model_sizes:
-            step = _run_in_fresh_process({**base, "loss": "dm_lrn_b0 step", "repeats": args.model_repeats})
-        reference = _run_in_fresh_process({**base, "loss": "log_l1", "form": "fast", "repeats": args.repeats})
+            step = run_case({**base, "loss": "dm_lrn_b0 step", "repeats": args.model_repeats})
+        reference = run_case({**base, "loss": "log_l1", "form": "fast", "repeats": args.repeats})
         for name in ("log_l1", "pairwise_log_l1", "pairwise_log_l2"):
-            row = reference if name == "log_l1" else _run_in_fresh_process(
+            row = reference if name == "log_l1" else run_case(
                 {**base, "loss": name, "form": "fast", "repeats": args.repeats})
             share = f"{100 * row['seconds'] / step['seconds']:>8.2f}%" if step else f"{'-':>9}"
             print(f"{height}x{width:<5} {name:<16} | {row['seconds'] * 1e3:>9.2f} {row['peak_mib']:>9.1f} | "

@@ -20,7 +20,7 @@ process's peak resident set size (VmHWM, reset through /proc/self/clear_refs bef
 over its resident size at the reset, which includes compute()'s transient copies. A second table
 gives each result's relative difference between dmzoo and the naive float32 reference.
 
-Run: ``python benchmarks/metrics.py`` (``--help`` for options).
+Run: ``python benchmarks/metrics.py`` (``--help`` for options; ``--quick``: 8 images, seconds).
 """
 
 from __future__ import annotations
@@ -167,7 +167,10 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=8, help="batch size of the updates (8)")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (1)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="8 images in batches of 4: checks that it runs")
     args = parser.parse_args()
+    if args.quick:
+        args.images, args.batch = 8, 4
     torch.set_num_threads(args.threads)
     print(
         f"{args.images} images of {HEIGHT}x{WIDTH}, batches of {args.batch}, SSIM included, CPU, "

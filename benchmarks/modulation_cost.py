@@ -6,6 +6,7 @@ process so that the ratios share the machine's state. Accuracy under the same tr
 is a training question, not a timing one: see the ``modulation_cost`` recipe.
 
     python benchmarks/modulation_cost.py --backbones 0 4 --batch 4 --size 128 160
+    python benchmarks/modulation_cost.py --quick      # seconds: checks that it runs
 """
 from __future__ import annotations
 
@@ -26,22 +27,27 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=4)
     parser.add_argument("--size", type=int, nargs=2, default=(128, 160), metavar=("H", "W"))
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true", help="backbone 0, batch 1 at 64x80, 1 repeat: checks that it runs")
     args = parser.parse_args()
+    if args.quick:
+        args.backbones, args.batch, args.size, args.repeats = [0], 1, (64, 80), 1
     bf16 = default_precision("cpu") == "bf16-mixed"
     size = tuple(args.size)
+    flop_size = size if args.quick else (256, 320)  # counting at 256x320 costs seconds per model
     torch.manual_seed(0)
     rgb = torch.rand(args.batch, 3, *size).contiguous(memory_format=torch.channels_last)
     depth = (torch.rand(args.batch, 1, *size) * 4 + 0.5) * (torch.rand(args.batch, 1, *size) > 0.3)
     target = (torch.rand(args.batch, 1, *size) * 4 + 0.5).log()
     print(f"CPU, {torch.get_num_threads()} threads; batch {args.batch} at {size[0]}x{size[1]}; "
-          f"channels-last{' + bf16' if bf16 else ''}; GFLOP per 256x320 image; median of {args.repeats}")
+          f"channels-last{' + bf16' if bf16 else ''}; GFLOP per {flop_size[0]}x{flop_size[1]} image; "
+          f"median of {args.repeats}")
     print(f"{'model':<18}{'params M':>10}{'GFLOP':>8}{'train step s':>14}{'vs dm_lrn':>11}")
     for backbone in args.backbones:
         steps, rows = {}, {}
         for variant in VARIANTS:
             name = f"{variant}_b{backbone}"
             model = dmzoo.create_model(name).to(memory_format=torch.channels_last)
-            gflop = model.forward_gflop((256, 320))
+            gflop = model.forward_gflop(flop_size)
             optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
 
             def step(model=model, optimizer=optimizer) -> None:

@@ -7,6 +7,7 @@ fp32 "within noise" when its gap to the fp32 curve of the same seed is no larger
 between the two fp32 seeds.
 
     python benchmarks/precision_curves.py --steps 200
+    python benchmarks/precision_curves.py --quick     # 2 steps per run on 64x80 crops: checks that it runs
 """
 from __future__ import annotations
 
@@ -39,8 +40,16 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=25)
     parser.add_argument("--seeds", type=int, nargs=2, default=(0, 1))
     parser.add_argument("--out", default="runs/precision_curves")
+    parser.add_argument("--quick", action="store_true",
+                        help="2 steps of batch 2 on 64x80 crops per run, no validation, one test view: checks "
+                             "that it runs")
     args = parser.parse_args()
     batch_size = resolve_config("demo")["data"]["init_args"]["batch_size"]
+    extra = {}
+    if args.quick:
+        args.steps, args.window, batch_size = 2, 1, 2
+        extra = {"data.init_args.crop_size": [64, 80], "data.init_args.batch_size": batch_size,
+                 "data.init_args.eval_views": 1, "data.init_args.num_workers": 0, "trainer.limit_val_batches": 0}
     curves, rmse, seconds = {}, {}, {}
     for seed in args.seeds:
         for precision in ("32-true", "bf16-mixed"):
@@ -50,7 +59,7 @@ def main() -> None:
             cli = run("demo", {"seed_everything": seed, "trainer.precision": precision,
                                "trainer.default_root_dir": f"{args.out}/{precision}_{seed}",
                                "trainer.enable_progress_bar": False, "trainer.logger": False,
-                               "checkpoint.save_last": False, **demo_steps(args.steps)},
+                               "checkpoint.save_last": False, **demo_steps(args.steps, batch_size), **extra},
                       callbacks=[recorder])
             seconds[name] = time.perf_counter() - start
             rmse[name] = cli.trainer.test(cli.model, cli.datamodule, verbose=False)[0]["test/rmse"]

@@ -5,6 +5,7 @@ timed on its own, forward and forward + backward, on the inputs it receives insi
 model (captured with forward hooks). The shares are of the blocks' sum, measured in one run.
 
     python benchmarks/profile_step.py --model dm_lrn_b0 --batch 8 --size 256 320
+    python benchmarks/profile_step.py --quick        # seconds: checks that it runs
 """
 from __future__ import annotations
 
@@ -82,7 +83,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--channels-last", action="store_true")
     parser.add_argument("--bf16", action="store_true")
+    parser.add_argument("--quick", action="store_true", help="batch 1 at 64x80, 1 repeat: checks that it runs")
     args = parser.parse_args()
+    if args.quick:
+        args.batch, args.size, args.repeats = 1, (64, 80), 1
     torch.manual_seed(0)
     model = dmzoo.create_model(args.model, build=args.build).train()
     fmt = torch.channels_last if args.channels_last else torch.contiguous_format

@@ -7,6 +7,7 @@ DataLoader worker or a later run would. Rates are samples per CPU-second of this
 other load on the machine does not distort them. Target: warm Felzenszwalb >= 10x cold.
 
     python benchmarks/sampling.py [--warm-repeats 200]
+    python benchmarks/sampling.py --quick    # seconds: checks that it runs
 """
 from __future__ import annotations
 
@@ -59,9 +60,13 @@ def rate(calls: int, run: Callable[[int], np.ndarray]) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--warm-repeats", type=int, default=200, help="warm calls per emulator")
+    parser.add_argument("--quick", action="store_true",
+                        help="1 cold and 4 warm calls per emulator: checks that it runs")
     args = parser.parse_args()
     images = variants(*sample_256x320())
     cold_calls = {"felzenszwalb": 8, "quickshift": 4, "slic": 8}
+    if args.quick:
+        args.warm_repeats, cold_calls = 4, dict.fromkeys(cold_calls, 1)
     rows = []
     with tempfile.TemporaryDirectory() as directory:
         for name in ("felzenszwalb", "quickshift", "slic"):

@@ -15,7 +15,7 @@ growth of the process's peak RSS over the model's construction (a coarse upper b
 
     python benchmarks/train_step.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
     python benchmarks/train_step.py --builds authors timm --modes fp32 channels-last+bf16
-    python benchmarks/train_step.py --quick       # under 5 minutes on a 2-core CPU
+    python benchmarks/train_step.py --quick       # about a minute on a 2-core CPU: checks that it runs
     python benchmarks/train_step.py --frozen-bn   # the step after epoch 1 (batch norm frozen)
 
 The last line compares the default training path (channels-last, plus bf16 autocast where
@@ -177,8 +177,8 @@ def main() -> None:
                         default=["fp32", "channels-last", "bf16", "channels-last+bf16"])
     parser.add_argument("--compile", action="store_true", help="also time torch.compile(model)")
     parser.add_argument("--quick", action="store_true",
-                        help="batch 4 at 128x160, the authors' build, fp32 and the default path only "
-                             "(with --versus-previous)")
+                        help="dm_lrn_b0, batch 2 at 64x80, the authors' build, fp32 and the default path only "
+                             "(with --versus-previous, 2 rounds): checks that it runs")
     parser.add_argument("--versus-previous", action="store_true",
                         help="add a row for the default path as dmzoo ran it before its CPU step levers "
                              "(+previous), and time the two alternately in one process")
@@ -199,8 +199,8 @@ def main() -> None:
         return
     default_mode = "channels-last+bf16" if default_precision(device.type) == "bf16-mixed" else "channels-last"
     if args.quick:
-        args.batch, args.size, args.repeats, args.builds = 4, (128, 160), 2, ["authors"]
-        args.modes, args.versus_previous = ["fp32", default_mode], True
+        args.models, args.batch, args.size, args.repeats, args.builds = ["dm_lrn_b0"], 2, (64, 80), 1, ["authors"]
+        args.modes, args.versus_previous, args.rounds = ["fp32", default_mode], True, 2
     previous_mode = default_mode + "+previous"
     modes = list(args.modes) + ([default_mode + "+compiled"] if args.compile else [])
     if args.versus_previous and previous_mode not in modes:

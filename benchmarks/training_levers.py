@@ -11,6 +11,7 @@ shared backward (``dmzoo.models.modulation.bilinear_downsamples``). This script 
    repetitions.
 
     python benchmarks/training_levers.py --models dm_lrn_b0 dm_lrn_b4 --batch 8 --size 256 320
+    python benchmarks/training_levers.py --quick     # seconds: checks that it runs
 """
 from __future__ import annotations
 
@@ -73,7 +74,11 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--size", type=int, nargs=2, default=(256, 320), metavar=("H", "W"))
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--quick", action="store_true",
+                        help="dm_lrn_b0, batch 1 at 64x80, 1 repeat: checks that it runs")
     args = parser.parse_args()
+    if args.quick:
+        args.models, args.batch, args.size, args.repeats = ["dm_lrn_b0"], 1, (64, 80), 1
     print(f"CPU, {torch.get_num_threads()} threads; batch {args.batch} at {args.size[0]}x{args.size[1]}; "
           f"median of {args.repeats}")
     torch.manual_seed(0)
