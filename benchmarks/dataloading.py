@@ -27,7 +27,7 @@ size than 256x320 cost in proportion to their pixels. ``--gpu-fps`` replaces the
 measured rate at 256x320 (``benchmarks/gpu.py`` prints one). The last line compares NYUv2 raw with
 and without its caches and names every pipeline that 8 workers cannot keep up with.
 
-    python benchmarks/dataloading.py              # about 5 minutes on a 2-core CPU
+    python benchmarks/dataloading.py              # about 3 minutes on a 2-core CPU
     python benchmarks/dataloading.py --quick      # tiny fixtures, seconds: checks that it runs
 """
 from __future__ import annotations

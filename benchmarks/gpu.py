@@ -10,8 +10,9 @@ authors' code computes it (``pairwise_log_l1``, averaged over every valid pixel 
   on a bf16 GPU, the loss included, as Lightning's precision plugin runs ``training_step``),
   channels-last weights (``channels_last=True``), the fused Adam of ``configure_optimizers``;
   evaluation through ``infer``: float32 by default (``eval_fp32``), and bf16 (``eval_fp32=False``).
-* ``dmzoo + compile``: the same with ``compile_model=True`` (``torch.compile``); its first calls
-  compile, so they are reported apart (``compile s``) and not timed.
+* ``dmzoo + compile``: the same with ``compile_model=True`` (``torch.compile``), training and
+  float32 evaluation (each graph compiles once more); its first calls compile, so they are
+  reported apart (``compile s``) and not timed.
 
 Each variant runs in a fresh process (its own peak memory and compile caches): evaluation first
 (weights and activations only), then training; medians of ``--steps`` timed calls after
@@ -126,7 +127,7 @@ def measure(model: str, variant: str, args: argparse.Namespace) -> dict[str, flo
 
     result = {}
     module.eval()
-    phases = [("eval", True)] + ([] if authors else [("eval_bf16", False)])
+    phases = [("eval", True)] + ([("eval_bf16", False)] if variant == "dmzoo" else [])
     for phase, eval_fp32 in phases:
         module.hparams.eval_fp32 = eval_fp32
         with PeakMemory(device) as peak:
@@ -230,10 +231,11 @@ def main() -> None:
             best, used = compiled, f"compiled, {eager['train_s'] / compiled['train_s']:.2f}x eager"
         elif compiled:
             used = f"eager; compile {eager['train_s'] / compiled['train_s']:.2f}x, no gain"
+        evaluation = min(eager["eval_s"], compiled["eval_s"] if compiled else eager["eval_s"])
         summary.append(f"{model} train {authors['train_s'] / best['train_s']:.2f}x "
                        f"({1000 * best['train_s']:.0f} vs {1000 * authors['train_s']:.0f} ms, peak "
                        f"{best['train_mib']:.0f} vs {authors['train_mib']:.0f} MiB, {used}), eval "
-                       f"{authors['eval_s'] / best['eval_s']:.2f}x fp32 / {authors['eval_s'] / best['eval_bf16_s']:.2f}x bf16")
+                       f"{authors['eval_s'] / evaluation:.2f}x fp32 / {authors['eval_s'] / eager['eval_bf16_s']:.2f}x bf16")
     print(f"dmzoo default vs the authors' step, {where.split(',')[0]}: " + "; ".join(summary))
 
 

@@ -276,12 +276,14 @@ def test_verify_data_reads_the_raw_root(raw_root, tmp_path):
     _labelled(tmp_path)
     out = io.StringIO()
     status = verify_main(["nyuv2_raw", str(raw_root.root), "-o", "val_fraction=0.3", "-o",
-                          f"labelled_root={tmp_path}", "--limit", "1"], out=out)
+                          f"labelled_root={tmp_path}", "-o", f"cache_dir={tmp_path / 'cache'}", "--limit", "1"],
+                         out=out)
     text = out.getvalue()
     assert status == 0, text
     rows = {line.split()[0]: line.split()[1:5] for line in text.splitlines()[2:5]}
     assert rows == {"train": ["4", "1", "1", "0"], "val": ["1", "1", "1", "0"], "test": ["2", "1", "1", "0"]}
     assert "frame sizes (H x W) after loading: 256x320" in text
+    assert len(_cache_files(tmp_path / "cache")) == 2  # the raw frames read (train and val) are now cached
 
 
 def _cache_files(folder):

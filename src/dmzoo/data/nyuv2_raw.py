@@ -19,9 +19,9 @@ depth, target = the raw depth. Validation holds out a seeded share of the synchr
 The test set stays the 654 labeled test frames (real ``rawDepths`` in, ``depths`` as ground
 truth), read from ``labelled_root``.
 
-Undistortion and registration cost 0.2 to 0.4 s per frame on one core, far below what a GPU
-trains on; ``cache_dir`` keeps each frame once processed (:class:`FrameCache`), so later epochs,
-other workers, other ranks and later runs read it back in about a millisecond.
+Undistortion and registration take far longer per frame than a GPU spends training on it;
+``cache_dir`` keeps each frame once processed (:class:`FrameCache`), so later epochs, other
+workers, other ranks and later runs read it back instead (``benchmarks/dataloading.py`` times both).
 """
 from __future__ import annotations
 
