@@ -14,11 +14,12 @@ $(STAMP): pyproject.toml constraints.txt
 
 install: $(STAMP)
 
-# One pytest worker per core (pytest-xdist), each with one torch thread (tests/conftest.py). First
+# One pytest worker per core (pytest-xdist), each with one torch thread (tests/conftest.py), and the 25
+# slowest tests listed at the end (the suite must stay well under 20 minutes on 2 cores). First
 # the CPU, its bf16 support and default_precision()'s choice; the tests pin theirs (conftest.py).
 test: $(STAMP)
 	$(PY) -m dmzoo.precision
-	$(PY) -m pytest -q -p no:cacheprovider -n auto tests
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --durations=25 tests
 
 # make demo DEMO_ARGS="--checkpoint dm-lrn_b4.pth" shows the authors' trained weights instead of training.
 DEMO_ARGS ?=
