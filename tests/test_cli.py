@@ -56,6 +56,9 @@ def test_every_shipped_config_parses_with_print_config(capsys):
         # too); PromptDA has no batch norm to schedule, and the official comparison runs train theirs.
         official = any(f"loss: {loss}" in printed for loss in OFFICIAL_LOSSES)
         assert ("BatchNormSchedule" in printed) != ("prompt_da" in printed or official), name
+        # Every config states its nodes and synchronises batch norm; the global batch's group is always there.
+        assert "  num_nodes: 1\n" in printed and "  sync_batchnorm: true\n" in printed, name
+        assert "global_batch:\n  max_per_device: null\n" in printed, name
     matterport = (CONFIGS / "matterport_dm_lrn_b4.yaml").read_text()
     assert "model: dm_lrn_b4" in matterport and "loss: pairwise_log_l1" in matterport
     assert "loss: log_l2" in (CONFIGS / "kitti_log_l2.yaml").read_text()

@@ -116,6 +116,8 @@ def test_gradients_reach_every_used_parameter_through_forward_and_the_loss(rgbd)
                    and (p.grad is None or not torch.isfinite(p.grad).all() or not p.grad.abs().sum() > 0)]
         assert missing == [], name
         assert all(net.get_parameter(k).grad is None for k in UNUSED), name
+    # Frozen, so that DDP waits for no gradient of theirs (it would leave their bucket unreduced).
+    assert [k for k, p in net.named_parameters() if not p.requires_grad] == list(UNUSED)
 
 
 def test_bad_inputs_and_arguments_are_refused(model, rgbd):

@@ -228,14 +228,39 @@ def test_protocol_flag_prints_every_card_and_runs_nothing(tmp_path, capsys):
             "Li et al. (ours).") in printed
     assert ("| model | DM-LRN: dm_lrn_b4; LRN: lrn_b4; LRN + mask: lrn_mask_b4; Gansbeke et al.: van_gansbeke2019; "
             "Li et al.: msg_chn; Gansbeke et al. (ours): van_gansbeke2019; Li et al. (ours): msg_chn |") in printed
-    assert "| batch | DM-LRN: 32; LRN: 32; LRN + mask: 32; Gansbeke et al.: 7; Li et al.: 16; Gansbeke et al. (ours): 32;" \
-        in printed
+    auto = "split at launch over the devices found (trainer.devices: auto) x 1 node"
+    assert (f"| batch | DM-LRN: global 32, {auto}, at most 32 per device; LRN: global 32, {auto}, at most 32 per device; "
+            f"LRN + mask: global 32, {auto}, at most 32 per device; Gansbeke et al.: global 7, {auto}, at most 7 per "
+            "device; Li et al.: global 16,") in printed
     assert ("| loss reduction | DM-LRN: mean over every valid pixel of the batch; LRN: mean over every valid pixel of "
             "the batch; LRN + mask: mean over every valid pixel of the batch; Gansbeke et al.: the official loss's own;") \
         in printed
     assert "`model.init_args.align_median`" in printed and "authors' utils/model_zoo.py" in printed
     released = resolve_budget(recipe_parser("t").parse_args(["--loss-setting", "released"]), "t").overrides
     assert released["model.init_args.loss"] == "log_l1" and released["model.init_args.align_median"] is False
+
+
+def test_protocol_splits_the_global_batch_over_the_devices_and_refuses_a_split_that_does_not_divide(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:  # no --data-root: the cards of the runs on the paper's data
+        load("mp3d_table").main(["--out", str(tmp_path), "--protocol", "--devices", "4"])
+    printed = capsys.readouterr().out
+    assert exit_info.value.code == 0 and not any(tmp_path.iterdir())
+    assert "| batch | DM-LRN: global 32 = 8 per device x 4 devices x 1 node; LRN: global 32 = 8 per device" in printed
+    assert "Li et al.: global 16 = 4 per device x 4 devices x 1 node" in printed
+    assert ("[Gansbeke et al.] left out: the global batch 7 (data.init_args.batch_size x "
+            "trainer.accumulate_grad_batches) does not split over 4 devices x 1 node = 4 processes: run 1, 7 "
+            "processes") in printed
+    with pytest.raises(SystemExit) as exit_info:
+        load("mp3d_table").main(["--out", str(tmp_path), "--protocol", "--devices", "3"])
+    message = str(exit_info.value.code)
+    assert message == ("dmzoo recipe: error: the global batch 32 (data.init_args.batch_size x "
+                       "trainer.accumulate_grad_batches) does not split over 3 devices x 1 node = 3 processes: run 1, "
+                       "2, 4, 8, 16, 32 processes (trainer.devices x trainer.num_nodes), or change the batch")
+    args = resolve_budget(recipe_parser("t").parse_args(["--data-root", "d", "--num-nodes", "2",
+                                                          "--max-batch-per-device", "4", "--no-sync-batchnorm"]), "t")
+    assert {key: args.overrides[key] for key in ("trainer.num_nodes", "global_batch.max_per_device",
+                                                  "trainer.sync_batchnorm")} == {
+        "trainer.num_nodes": 2, "global_batch.max_per_device": 4, "trainer.sync_batchnorm": False}
 
 
 @pytest.mark.parametrize("source", ["sample", "matterport"])

@@ -19,6 +19,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "BatchNormSchedule": "dmzoo.callbacks",
     "ValidationImagePanels": "dmzoo.callbacks",
+    "GlobalBatch": "dmzoo.distributed",
     "complete": "dmzoo.inference",
     "predict_folder": "dmzoo.inference",
     "create_model": "dmzoo.models",
@@ -30,7 +31,7 @@ _LAZY = {
     "run": "dmzoo.reproduce",
 }
 #: Subpackages reachable as attributes (``dmzoo.models``) without an import of their own.
-_SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "export",
+_SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "distributed", "export",
                "inference", "losses", "metrics", "models", "module", "ops", "plugins",
                "precision", "recipes", "reproduce")
 __all__ = sorted(set(_LAZY) - {"DepthCompletionModule"})

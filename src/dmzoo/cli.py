@@ -69,6 +69,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.data.io import require_dir
 from dmzoo.data.registry import datamodule_class_paths
+from dmzoo.distributed import GlobalBatch
 from dmzoo.models import list_models, pretrained_info
 from dmzoo.module import DepthCompletionSystem
 from dmzoo.plugins import SafeCheckpointIO
@@ -135,7 +136,9 @@ class DmzooCLI(LightningCLI):
 
     A ``checkpoint`` group (``ModelCheckpoint`` arguments, ``save_last`` on by default) is always
     present; its ``dirpath`` follows ``trainer.default_root_dir``, so ``--ckpt_path last`` finds the
-    previous run's ``last.ckpt`` even though each run logs into a new version folder. A
+    previous run's ``last.ckpt`` even though each run logs into a new version folder. So is a
+    ``global_batch`` group (:class:`~dmzoo.distributed.GlobalBatch`): ``data.init_args.batch_size``
+    is the global batch, split over ``trainer.devices`` x ``trainer.num_nodes``. A
     ``--config`` that names no file but a shipped config (``matterport_dm_lrn_b4``) reads that
     config, and ``trainer.precision`` defaults to :func:`~dmzoo.precision.default_precision`.
     """
@@ -153,6 +156,7 @@ class DmzooCLI(LightningCLI):
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         parser.add_lightning_class_args(ModelCheckpoint, "checkpoint")
         parser.set_defaults({"checkpoint.save_last": True})
+        parser.add_lightning_class_args(GlobalBatch, "global_batch")
         parser.link_arguments("trainer.default_root_dir", "checkpoint.dirpath", compute_fn=_checkpoint_dir)
 
     def before_instantiate_classes(self) -> None:

@@ -13,11 +13,13 @@ from typing import Any, Literal
 
 import lightning as L
 import torch
+from lightning.pytorch.plugins.layer_sync import TorchSyncBatchNorm
 from lightning.pytorch.plugins.precision import MixedPrecision
 
 from dmzoo.checkpoint_io import read_lightning_checkpoint
 from dmzoo.deprecation import renamed
 from dmzoo.losses import build_loss, list_losses
+from dmzoo.losses.base import global_batch_mean
 from dmzoo.metrics import build_metrics
 from dmzoo.models import create_model, list_models
 from dmzoo.ops import align_median_log_depth
@@ -150,7 +152,8 @@ class DepthCompletionSystem(L.LightningModule):
             faster on CPUs and on tensor-core GPUs (docs/design.md, "Speed").
         loss_reduction: how the loss weighs the images of a batch: ``"image"`` (each equally) or
             ``"pixels"`` (by their valid pixels: the mean over every valid pixel of the batch, as
-            the authors' code computes its losses; the recipes use it).
+            the authors' code computes its losses; the recipes use it). Under DDP the training
+            loss is the mean over the global batch (:func:`~dmzoo.losses.base.global_batch_mean`).
         compile_model: opt-in ``torch.compile`` of the network for training and inference: ``False``,
             ``True`` (default options) or a mapping of ``torch.compile`` keyword arguments (e.g.
             ``{"mode": "max-autotune"}``). The compiled wrapper is not a submodule, so
@@ -241,6 +244,14 @@ class DepthCompletionSystem(L.LightningModule):
 
     # ----------------------------------------------------------------------------- set-up
     def setup(self, stage: str) -> None:
+        """Build the metrics; under ``Trainer(sync_batchnorm=True)``, synchronise batch norm with
+        :class:`dmzoo.distributed.SyncBatchNorm` instead of Lightning's ``torch.nn.SyncBatchNorm`` swap
+        (GPU-only, and it drops the activation of timm's ``BatchNormAct2d``)."""
+        strategy = self._trainer.strategy if self._trainer else None
+        if type(getattr(strategy, "_layer_sync", None)) is TorchSyncBatchNorm:  # the strategy applies it next
+            from dmzoo.distributed import SyncBatchNorm
+
+            strategy._layer_sync = SyncBatchNorm()
         if self.metric_kind is None:
             datamodule = getattr(self.trainer, "datamodule", None) if self._trainer else None
             self.metric_kind = getattr(datamodule, "metric_kind", "indoor")
@@ -332,13 +343,17 @@ class DepthCompletionSystem(L.LightningModule):
 
     # -------------------------------------------------------------------------- the loops
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        """The loss of the global batch: under DDP each process returns its share, scaled for DDP's
+        gradient average (:func:`~dmzoo.losses.base.global_batch_mean`), and the logged value is
+        their mean over the processes, the loss of the global batch."""
         log_pred, official = self._forward(batch, self.loss.takes_outputs)
-        total, terms = self.loss(log_pred, batch["gt"], outputs=official)
+        with global_batch_mean():
+            total, terms = self.loss(log_pred, batch["gt"], outputs=official)
         size = batch["rgb"].shape[0]
-        self.log("train/loss", total, prog_bar=True, batch_size=size)
+        self.log("train/loss", total, prog_bar=True, batch_size=size, sync_dist=True)
         if len(terms) > 1:
             self.log_dict({f"train/{k}": v for k, v in terms.items()}, prog_bar=True,
-                          batch_size=size)
+                          batch_size=size, sync_dist=True)
         return total
 
     def _evaluate(self, batch: dict[str, Any], stage: str, metrics) -> dict[str, torch.Tensor]:

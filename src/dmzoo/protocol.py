@@ -90,6 +90,7 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
     size = _argument(data, "image_size") or _argument(data, "train_crop")
     size = "x".join(str(int(v)) for v in size) if size else default_size
     batch, accumulate = int(_argument(data, "batch_size")), int(trainer.get("accumulate_grad_batches") or 1)
+    (split, split_short), (sync, sync_short) = _describe_split(config, batch, accumulate)
     lr, betas, decay = (_argument(model, k) for k in ("lr", "betas", "weight_decay"))
     from dmzoo.module import OPTIMIZERS
 
@@ -128,10 +129,11 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
                 f"{dataset} {size}"),
         Setting("model", name, "paper, Table 1 and Appendix B" if comparison is None else
                 f"{comparison.paper}; the function of {comparison.official_code}", init + "model", name),
-        Setting("batch", f"{batch}" + (f" x {accumulate} accumulated = {total}" if accumulate > 1 else ""),
+        Setting("batch", split,
                 training_source or ("authors' configs/*.yaml (train.batch_size: 32); the paper gives none" if total == 32
                                     else "dmzoo's choice (the authors' configs use 32; the paper gives none)"),
-                "data.init_args.batch_size, trainer.accumulate_grad_batches", f"batch {total}"),
+                "data.init_args.batch_size (global), trainer.accumulate_grad_batches, trainer.devices, "
+                "trainer.num_nodes, global_batch.max_per_device", split_short),
         Setting("optimizer", f"{optimizer}, lr {lr:g}, betas {tuple(betas)}, weight decay {decay:g}",
                 training_source or _PAPER, init + "lr", f"{optimizer} {lr:g}"),
         Setting("lr schedule", schedule_value, training_source or _PAPER, init + "lr_schedule",
@@ -143,6 +145,8 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
                 if comparison is None else comparison.start_source, init + "pretrained", start_short),
         Setting("batch norm", bn, f"{_PAPER}; the released loop: authors' engine/train.py and engine/val.py",
                 "trainer.callbacks: dmzoo.callbacks.BatchNormSchedule", bn_short),
+        Setting("batch-norm statistics", sync, "dmzoo's choice: the statistics that one process of the global batch "
+                "computes", "trainer.sync_batchnorm", sync_short),
         Setting("augmentation", augmentation, training_source or
                 "paper, Results, KITTI (a flip); the paper and authors' train_matterport.py augment no indoor set",
                 "data.init_args.augment", "no augmentation" if augmentation == "none" else augmentation),
@@ -168,6 +172,48 @@ def protocol_card(config: Mapping[str, Any]) -> list[Setting]:
         Setting("seed", str(config.get("seed_everything")), "dmzoo's choice", "seed_everything",
                 f"seed {config.get('seed_everything')}"),
     ]
+
+
+def _processes(config: Mapping[str, Any]) -> tuple[int | None, int]:
+    """``(devices per node or None where "auto", nodes)`` of a config's trainer."""
+    from dmzoo.distributed import count_devices
+
+    trainer = config.get("trainer") or {}
+    return count_devices(trainer.get("devices")), int(trainer.get("num_nodes") or 1)
+
+
+def _plural(count: int, noun: str) -> str:
+    return f"{count} {noun}" + ("s" if count != 1 else "")
+
+
+def _describe_split(config: Mapping[str, Any], batch: int, accumulate: int
+                    ) -> tuple[tuple[str, str], tuple[str, str]]:
+    """(value, short) of the batch, the global batch and its split over devices x nodes
+    (:class:`~dmzoo.distributed.GlobalBatch`), and of the batch-norm statistics (SyncBatchNorm or
+    each device's own); raises :class:`~dmzoo.distributed.BatchSplitError` for a split that does not divide."""
+    from dmzoo.distributed import split_global_batch
+
+    trainer = config.get("trainer") or {}
+    synced = bool(trainer.get("sync_batchnorm"))
+    flag = f"trainer.sync_batchnorm: {str(synced).lower()}"
+    total, (devices, nodes) = batch * accumulate, _processes(config)
+    limit = (config.get("global_batch") or {}).get("max_per_device") or batch
+    whole, per_device = "batch norm of the global batch", "batch norm per device"
+    if devices is None:
+        return ((f"global {total}, split at launch over the devices found (trainer.devices: auto) x "
+                 f"{_plural(nodes, 'node')}, at most {limit} per device", f"batch {total}"),
+                (f"synchronised ({flag}): each forward's images of every process together", whole) if synced
+                else (f"per device ({flag}): each device's own images", per_device))
+    share, accumulation = split_global_batch(total, devices, nodes, limit)
+    processes = devices * nodes
+    batch_setting = (f"global {total} = {share} per device x {_plural(devices, 'device')} x {_plural(nodes, 'node')}"
+                     + (f" x {accumulation} accumulated" if accumulation > 1 else ""), f"batch {total}")
+    if processes == 1:
+        return batch_setting, (f"one process: each forward's {share} images ({flag}, for several)", whole)
+    if synced:
+        return batch_setting, (f"synchronised ({flag}): each forward's {share * processes} images over the "
+                               f"{processes} processes", whole)
+    return batch_setting, (f"per device ({flag}): each device's own {share} images", per_device)
 
 
 def _comparison_class(name: str) -> type | None:

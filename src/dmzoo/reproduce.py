@@ -29,6 +29,7 @@ import yaml
 
 from dmzoo.checkpoint_io import newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.cli import DmzooCLI
+from dmzoo.distributed import BatchSplitError
 from dmzoo.protocol import format_card, protocol_card, protocol_line
 from dmzoo.recipes import PAPER_RESULTS, config_path
 
@@ -38,6 +39,8 @@ SMOKE_HEADER = "smoke run on the embedded sample: not comparable to the paper"
 SMOKE_DATA = {"class_path": "dmzoo.data.sample.MotorcycleDataModule",
               "init_args": {"crop_size": [64, 96], "batch_size": 2, "samples_per_epoch": 4, "eval_views": 1}}
 
+#: The data root that ``--protocol`` without ``--data-root`` describes: the cards are of the real runs.
+PROTOCOL_DATA_ROOT = Path("DATA_ROOT")
 
 #: ``--loss-setting released``: how the authors' released checkpoints were trained.
 RELEASED_LOSS = {"model.init_args.loss": "log_l1", "model.init_args.align_median": False}
@@ -153,9 +156,19 @@ def recipe_parser(description: str) -> argparse.ArgumentParser:
     parser.add_argument("--epochs", type=int, default=None,
                         help="training epochs (default: the config's, the paper's; smoke run: 1)")
     parser.add_argument("--batch-size", type=int, default=None,
-                        help="batch size (default: the config's; smoke run: 2)")
+                        help="the global batch, split over devices x nodes (default: the config's; smoke run: 2)")
     parser.add_argument("--accelerator", default=None, help="Lightning accelerator (default: the config's, or auto)")
-    parser.add_argument("--devices", default=None, help="Lightning devices (default: the config's, or auto)")
+    parser.add_argument("--devices", default=None, help="Lightning devices per node (default: the config's, or auto)")
+    parser.add_argument("--num-nodes", type=int, default=None,
+                        help="nodes (machines) of the run, each with --devices (default: the config's, 1); "
+                             "docs/cluster.md launches it with SLURM or torchrun")
+    parser.add_argument("--max-batch-per-device", type=int, default=None,
+                        help="the most images a device holds at once: the global batch then accumulates "
+                             "gradients over several batches (default: the config's global_batch.max_per_device, "
+                             "else its data.init_args.batch_size)")
+    parser.add_argument("--sync-batchnorm", action=argparse.BooleanOptionalAction, default=None,
+                        help="batch-norm statistics over the global batch on several devices (SyncBatchNorm; "
+                             "default: the config's trainer.sync_batchnorm, on in the shipped configs)")
     parser.add_argument("--precision", default=None,
                         help="Lightning precision (default: the config's, else dmzoo.precision.default_precision())")
     parser.add_argument("--num-workers", type=int, default=None, help="DataLoader workers (default: the config's)")
@@ -170,7 +183,8 @@ def recipe_parser(description: str) -> argparse.ArgumentParser:
                              "checkpoints were trained (recipes that vary the loss keep theirs)")
     parser.add_argument("--protocol", action="store_true",
                         help="print every run's protocol card (each setting, its source and config key) "
-                             "and exit without running")
+                             "and exit without running; without --data-root, the cards of the runs on the "
+                             "paper's data (a smoke run is no protocol)")
     parser.add_argument("--checkpoint", action="append", default=None, metavar="WEIGHTS | ROW=WEIGHTS",
                         help="evaluate trained weights instead of training: a pretrained tag ('mp3d': the "
                              "authors' release files, downloaded; 'kitti': the released KITTI weights of the "
@@ -199,8 +213,11 @@ def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
     """Fill in the run settings from the command line: the config's on real data, a tiny budget on the sample.
 
     Sets ``smoke`` (no ``--data-root``), ``out`` (default ``runs/<name>``, or ``runs/<name>_smoke``)
-    and ``overrides``: the dotted config keys that every run of the recipe takes.
+    and ``overrides``: the dotted config keys that every run of the recipe takes. ``--protocol``
+    without ``--data-root`` describes the runs on real data, under :data:`PROTOCOL_DATA_ROOT`.
     """
+    if getattr(args, "protocol", False) and args.data_root is None:
+        args.data_root = PROTOCOL_DATA_ROOT
     args.smoke = args.data_root is None
     if args.out is None:
         suffix = ("_smoke" if args.smoke else "") + ("_checkpoint" if args.checkpoint else "")
@@ -217,6 +234,9 @@ def resolve_budget(args: argparse.Namespace, name: str) -> argparse.Namespace:
     data = "data.init_args."
     for key, value in (("trainer.max_epochs", args.epochs), (data + "batch_size", args.batch_size),
                        ("trainer.accelerator", args.accelerator), ("trainer.devices", args.devices),
+                       ("trainer.num_nodes", args.num_nodes),
+                       ("trainer.sync_batchnorm", args.sync_batchnorm),
+                       ("global_batch.max_per_device", args.max_batch_per_device),
                        ("trainer.precision", args.precision), (data + "num_workers", args.num_workers)):
         if value is not None:
             overrides[key] = value
@@ -367,7 +387,9 @@ def run_experiments(experiments: Sequence[Experiment], out: Path, args: argparse
     """Run (or skip, or resume) each experiment; return the test metrics of each by name.
 
     With ``--checkpoint``, each run tests the weights that fit it (:func:`experiment_checkpoint`)
-    and the runs that none fits are left out with a note. With ``--protocol`` it prints each run's
+    and the runs that none fits are left out with a note; so are the runs whose global batch does
+    not split over the devices x nodes (:func:`~dmzoo.distributed.split_global_batch`), and when
+    no run splits, the recipe stops with a one-line error. With ``--protocol`` it prints each run's
     protocol card instead and exits.
     """
     if getattr(args, "checkpoint", None):
@@ -380,7 +402,17 @@ def run_experiments(experiments: Sequence[Experiment], out: Path, args: argparse
             print(f"[{left_out.name}] left out: no --checkpoint fits {experiment_model(left_out, args)} "
                   f"(give it one with --checkpoint '{left_out.name}=WEIGHTS')")
         experiments = fitted
-    cards = experiment_cards(experiments, out, args)
+    cards, unsplit = {}, {}
+    for experiment in experiments:
+        try:
+            cards.update(experiment_cards([experiment], out, args))
+        except BatchSplitError as error:
+            unsplit[experiment.name] = error
+    if unsplit and not cards:
+        raise SystemExit(f"dmzoo recipe: error: {next(iter(unsplit.values()))}")
+    for name, error in unsplit.items():
+        print(f"[{name}] left out: {error} (rerun the recipe on such a count: finished runs are kept)")
+    experiments = [e for e in experiments if e.name in cards]
     if getattr(args, "protocol", False):
         print(format_card(cards))
         raise SystemExit(0)

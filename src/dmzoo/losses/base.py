@@ -13,6 +13,10 @@ Conventions (the same for all losses):
   loss is exactly the mean over all valid pixels of the batch. A batch without any valid pixel gives exactly 0 with a zero gradient
   that is still connected to ``log_pred``'s graph (never NaN), so such a batch is harmless in a
   training loop.
+* Under DDP, inside :func:`global_batch_mean` (``DepthCompletionSystem`` trains in it), the batch
+  means are over the global batch: the denominators (valid pixels, images) are summed over the
+  processes, and the loss is multiplied by their number, since DDP averages the gradients of
+  the processes. One process computes what it computes without it.
 * Invalid pixels never reach the arithmetic: they are replaced by neutral values before any
   ``exp``/``log``, so NaN or inf in ``log_pred`` or ``gt`` at invalid pixels cannot leak into
   the value or the gradient.
@@ -21,18 +25,49 @@ Conventions (the same for all losses):
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Literal
 
 import torch
+import torch.distributed as dist
 from torch import Tensor, nn
 
-__all__ = ["DepthLoss", "LossInputs", "OutputsLoss", "masked_mse", "with_mask", "REDUCTIONS", "Reduction", "check_reduction", "prepare_inputs",
-           "reduce_over_images"]
+__all__ = ["DepthLoss", "LossInputs", "OutputsLoss", "masked_mse", "with_mask", "REDUCTIONS", "Reduction", "check_reduction",
+           "batch_mean", "global_batch_mean", "prepare_inputs", "reduce_over_images"]
 
 Reduction = Literal["image", "pixels"]
 #: How a batch loss weighs its images: equally, or by their valid pixels (the authors' code).
 REDUCTIONS: tuple[str, ...] = ("image", "pixels")
+_GLOBAL_BATCH = ContextVar("dmzoo_losses_global_batch", default=False)
+
+
+@contextmanager
+def global_batch_mean() -> Iterator[None]:
+    """Within it, :func:`batch_mean` (every batch reduction of the losses) is over the global batch of a DDP run.
+
+    Each process then returns ``world_size * (its sum) / (the sum over processes of the
+    denominators)``: DDP's average of the processes' gradients is the gradient of the mean over
+    the global batch, as one process of the whole batch computes it. Every process must compute
+    the same losses (each reduction is an all-reduce of its denominator).
+    """
+    token = _GLOBAL_BATCH.set(True)
+    try:
+        yield
+    finally:
+        _GLOBAL_BATCH.reset(token)
+
+
+def batch_mean(total: Tensor, denominator: Tensor) -> Tensor:
+    """``total / denominator`` (the denominator at least 1); inside :func:`global_batch_mean`, the
+    denominator summed over the processes and the result times their number."""
+    if _GLOBAL_BATCH.get() and dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
+        denominator = denominator.detach().to(total.dtype).clone()
+        dist.all_reduce(denominator)
+        return total * dist.get_world_size() / denominator.clamp(min=1)
+    return total / denominator.clamp(min=1)
 
 
 @dataclass(frozen=True)
@@ -112,9 +147,10 @@ def with_mask(valid: Tensor, mask: Tensor | None) -> Tensor:
 
 def masked_mse(prediction: Tensor, gt: Tensor, valid: Tensor) -> Tensor:
     """Squared error (metres squared) summed over the ``valid`` pixels of the batch, over their
-    number (0 with a gradient where none is valid): the official comparison losses' reduction."""
+    number (0 with a gradient where none is valid): the official comparison losses' reduction
+    (:func:`batch_mean`: over the global batch inside :func:`global_batch_mean`)."""
     residual = torch.where(valid, gt - prediction, 0.0)
-    return residual.square().sum() / valid.sum().clamp(min=1)
+    return batch_mean(residual.square().sum(), valid.sum())
 
 
 def check_reduction(reduction: object) -> str:
@@ -129,10 +165,11 @@ def reduce_over_images(per_image: Tensor, count: Tensor, reduction: Reduction = 
     """The batch loss from per-image losses (B,) and valid counts (B,); 0 (graph-connected) if no pixel is valid.
 
     ``"image"``: the mean over images with ``count > 0``. ``"pixels"``: the mean weighted by
-    ``count``, i.e. ``sum(per_image * count) / sum(count)``.
+    ``count``, i.e. ``sum(per_image * count) / sum(count)``. Inside :func:`global_batch_mean` the
+    sums run over the global batch (:func:`batch_mean`).
     """
     weight = (count > 0).to(per_image.dtype) if check_reduction(reduction) == "image" else count.to(per_image.dtype)
-    return (per_image * weight).sum() / weight.sum().clamp(min=1)
+    return batch_mean((per_image * weight).sum(), weight.sum())
 
 
 class DepthLoss(nn.Module):

@@ -98,7 +98,9 @@ class ERFNetEncoder(nn.Module):
     """ERFNet encoder: 4 -> 16 -> 64 channels (five residual blocks) -> 128 (eight dilated ones), 1/8 size.
 
     ``output_conv`` is ERFNet's encoder-only classifier: it is in the official state dict and
-    the parameter count but not in the forward, so it never receives a gradient.
+    the parameter count but not in the forward, so it never receives a gradient. It is frozen
+    (``requires_grad`` off): DDP, which waits for the gradient of every trainable parameter,
+    would otherwise leave the gradients of its bucket unreduced.
     """
 
     def __init__(self, in_channels: int = 4, out_channels: int = 3) -> None:
@@ -109,7 +111,7 @@ class ERFNetEncoder(nn.Module):
             + [NonBottleneck1D(64, 1, 0.03) for _ in range(5)]
             + [DownsamplerBlock(64, 128)]
             + [NonBottleneck1D(128, dilation, 0.3) for _ in range(2) for dilation in (2, 4, 8, 16)])
-        self.output_conv = nn.Conv2d(128, out_channels, 1)
+        self.output_conv = nn.Conv2d(128, out_channels, 1).requires_grad_(False)
 
     def forward(self, x: Tensor) -> Tensor:
         x = self.initial_block(x)

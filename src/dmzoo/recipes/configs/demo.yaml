@@ -6,6 +6,8 @@
 #   dmzoo fit --config demo
 seed_everything: 0
 trainer:
+  num_nodes: 1             # machines; data.init_args.batch_size is the global batch over devices x nodes
+  sync_batchnorm: true     # on several devices, batch-norm statistics of the global batch
   accelerator: cpu
   devices: 1
   max_epochs: 1

@@ -9,6 +9,8 @@
 # arkitscenes or scannet_sens (see dmzoo.data.layouts); add --data.init_args.stride 5 for long ones.
 seed_everything: 0
 trainer:
+  num_nodes: 1             # machines; data.init_args.batch_size is the global batch over devices x nodes
+  sync_batchnorm: true     # on several devices, batch-norm statistics of the global batch
   max_epochs: 20
   default_root_dir: runs/folder_finetune
   callbacks:

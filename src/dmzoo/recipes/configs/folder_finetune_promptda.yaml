@@ -15,8 +15,8 @@
 #   (DPT neck, prompt fusion, head) lr x decoder_lr_scale = 5e-5. The paper gives no weight decay:
 #   0.01 is that of Depth Anything V2's metric fine-tuning (its metric_depth/train.py), whose model
 #   PromptDA starts from, and PyTorch's AdamW default. No schedule is described: the rate is constant.
-# - batch 2 on each of 8 GPUs (Sec. 3.4): here 2 frames x 8 accumulated batches = 16 per step on one
-#   device; on N devices set trainer.accumulate_grad_batches to 8 / N.
+# - batch 2 on each of 8 GPUs (Sec. 3.4): the global batch 2 frames x 8 accumulated batches = 16 per
+#   step, which dmzoo splits over the devices at 2 frames per device at most (8 GPUs: no accumulation).
 # - loss L1 on depth (Supp. C.1: ARKitScenes, which like a folder has one depth target and no pseudo
 #   ground truth, is trained with L1 only). dmzoo's l1 is in metres. During training the authors
 #   normalise the output by the prompt's per-image min-max scaling (Sec. 3.4, Depth normalization),
@@ -29,6 +29,8 @@
 #   V2's metric model; this fine-tune starts from their finished checkpoint, for max_epochs epochs.
 seed_everything: 0
 trainer:
+  num_nodes: 1             # machines; data.init_args.batch_size is the global batch over devices x nodes
+  sync_batchnorm: true     # on several devices, batch-norm statistics of the global batch
   max_epochs: 20
   accumulate_grad_batches: 8
   default_root_dir: runs/folder_finetune_promptda

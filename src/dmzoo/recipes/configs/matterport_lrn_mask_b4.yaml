@@ -9,6 +9,8 @@
 # at validation, test and prediction (align_median, no ground truth used).
 seed_everything: 0
 trainer:
+  num_nodes: 1             # machines; data.init_args.batch_size is the global batch over devices x nodes
+  sync_batchnorm: true     # on several devices, batch-norm statistics of the global batch
   max_epochs: 100
   default_root_dir: runs/matterport_lrn_mask_b4
   callbacks:
@@ -40,9 +42,10 @@ data:
     image_size: [256, 320]
     input_mode: sensor
     augment: false
-    # The authors' batch. On a GPU that cannot hold 32, set batch_size 8 and
-    # trainer.accumulate_grad_batches 4: the same Adam steps, but batch norm (first epoch) then
-    # sees batches of 8.
+    # The authors' batch: the global batch, split over trainer.devices x trainer.num_nodes (8 per
+    # device on 4 GPUs). Where a GPU cannot hold its share, set global_batch.max_per_device (e.g. 8:
+    # 4 accumulated batches of 8 on one GPU): the same Adam steps, but batch norm (first epoch) then
+    # sees the images of one forward of every device, 8 per device.
     batch_size: 32
     eval_batch_size: 8
     num_workers: 8

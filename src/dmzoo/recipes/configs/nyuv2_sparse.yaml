@@ -8,6 +8,8 @@
 #             --data.init_args.labelled_root /data/nyuv2
 seed_everything: 0
 trainer:
+  num_nodes: 1             # machines; data.init_args.batch_size is the global batch over devices x nodes
+  sync_batchnorm: true     # on several devices, batch-norm statistics of the global batch
   max_epochs: 100
   default_root_dir: runs/nyuv2_sparse
   callbacks:
