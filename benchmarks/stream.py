@@ -1,8 +1,8 @@
 """Live completion on this machine: a recording played through ``dmzoo stream``'s source, buffer and report.
 
-Plays ``--playback`` (default: the real D435 recording ``tests/data/recordings/realsense_d435_640x480.bag``
-once the ``realsense`` capture layout is registered; until then a TUM sequence that the test
-fixtures write at 640x480 with textured colour, ``--frames`` frames at 30 fps) twice with one
+Plays ``--playback`` (default: the real D435 recording ``tests/data/recordings/realsense_d435_640x480.bag``,
+with ``max_time_difference=0.3`` since it was recorded at 6 fps; with ``--quick`` a TUM sequence
+that the test fixtures write, 4 frames at 48x64 on PyTorch) twice with one
 :class:`~dmzoo.runtimes.CompletionSession`:
 
 * real time: paced by the recording's frame times; the newest frame is completed and the ones
@@ -19,6 +19,7 @@ random weights (the speed does not depend on their values), saved once in ``--ca
 
     python benchmarks/stream.py                       # the default recording, runtime auto
     python benchmarks/stream.py --playback take.bag   # any recording a capture layout reads
+    python benchmarks/stream.py --quick               # checks that it runs (a few seconds)
 """
 from __future__ import annotations
 
@@ -51,12 +52,14 @@ def cpu_name() -> str:
     return next((line.split(":", 1)[1].strip() for line in lines if line.startswith("Model name")), "unknown")
 
 
-def default_recording(folder: Path, frames: int) -> tuple[Path, str]:
-    """The real RealSense bag where its layout exists, else a written TUM sequence: (path, layout)."""
-    if "realsense" in LAYOUTS:
-        return REALSENSE_BAG, "realsense"
-    capture = fixtures.write_tum(folder, frames, size=(480, 640), textured=True)
-    return capture.root, "tum"
+def default_recording(folder: Path, frames: int, quick: bool) -> tuple[Path, str, dict]:
+    """The real RealSense bag where its layout exists (recorded at 6 fps: its two depth frames are
+    0.10 s from its one colour frame), else or with ``quick`` a written TUM sequence:
+    (path, layout, layout options)."""
+    if "realsense" in LAYOUTS and not quick:
+        return REALSENSE_BAG, "realsense", {"max_time_difference": 0.3}
+    capture = fixtures.write_tum(folder, frames, size=(48, 64) if quick else (480, 640), textured=True)
+    return capture.root, "tum", {}
 
 
 def default_checkpoint(cache: Path) -> Path:
@@ -75,22 +78,27 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--playback", type=Path, help="a recording (default: see the module doc)")
     parser.add_argument("--layout", help="its capture layout (default: by suffix, as dmzoo stream)")
-    parser.add_argument("--frames", type=int, default=90, help="frames of the default TUM sequence (default 90: 3 s)")
+    parser.add_argument("--frames", type=int, default=90, help="frames of the TUM sequence, where one is written (default 90: 3 s)")
     parser.add_argument("--checkpoint", type=Path, help="the model (default: dm_lrn_b0, random weights)")
     parser.add_argument("--runtime", default=None, help="auto (default), torch, onnxruntime or openvino")
     parser.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
                         help="a capture layout option, e.g. -o max_time_difference=0.3 for the D435 .bag")
     parser.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "dmzoo-bench",
                         help="where the default checkpoint and its export are kept")
+    parser.add_argument("--quick", action="store_true",
+                        help="4 TUM frames at 48x64 on PyTorch: checks that it runs (a few seconds)")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.frames, args.runtime = 4, args.runtime or "torch"
     with tempfile.TemporaryDirectory() as folder:
         if args.playback is None:
-            path, layout = default_recording(Path(folder), args.frames)
+            path, layout, options = default_recording(Path(folder), args.frames, args.quick)
         else:
-            path, layout = args.playback, playback_layout(args.playback, args.layout)
+            path, layout, options = args.playback, playback_layout(args.playback, args.layout), {}
         from dmzoo.data.verify import parse_option
 
-        source = open_capture(layout, path, **dict(parse_option(text) for text in args.option))
+        options.update(parse_option(text) for text in args.option)
+        source = open_capture(layout, path, **options)
         checkpoint = args.checkpoint or default_checkpoint(args.cache)
         session = CompletionSession(checkpoint, args.runtime)
         height, width = source.read(0).depth.shape

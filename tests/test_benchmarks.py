@@ -39,6 +39,8 @@ RESULT_LINES = {
     "profile_step.py": rf"sum +{NUMBER} +{NUMBER}",
     "sampling.py": rf"felzenszwalb +{NUMBER} +{NUMBER} +{NUMBER} +{NUMBER}x +{NUMBER}%",
     "scale_alignment.py": rf"log_l1 +{NUMBER} +{NUMBER} +{NUMBER}",
+    "stream.py": rf"stream \(no-realtime: every frame completed\): 4 frame\(s\) delivered, 4 completed, 0 dropped, "
+                 rf"0 failed; {NUMBER} frames/s .*",
     "train_step.py": rf"default training path \(channels-last(\+bf16)?\) vs fp32 eager: dm_lrn_b0 {NUMBER}x",
     "training_levers.py": rf"dmzoo's train step against bf16 depthwise layers and against separate resizes: "
                           rf"dm_lrn_b0 {NUMBER}x and {NUMBER}x",
