@@ -26,6 +26,10 @@ DEMO_ARGS ?=
 demo: $(STAMP)
 	$(PY) -m dmzoo.demo --out demo_out $(DEMO_ARGS)
 
+# Every benchmark's --quick form (tests/test_benchmarks.py): that each runs and prints its result line.
+benchmarks: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider tests/test_benchmarks.py
+
 model-table: $(STAMP)
 	$(PY) scripts/model_table.py --update README.md
 
