@@ -245,6 +245,8 @@ def test_stream_plays_the_real_recordings_end_to_end(tmp_path, random_b0_checkpo
 @pytest.mark.parametrize("arguments, message", [
     (["--camera", "realsense", "--no-realtime"], "--no-realtime is for --playback: a live camera does not wait"),
     (["--playback", "take.bag", "--ply"], "--ply writes into the --out folder; pass --out DIR"),
+    (["--playback", str(BAG), "-o", "val_fraction=0.2"],
+     "option(s) 'val_fraction' of RGBDFolderDataModule do nothing in dmzoo stream, which reads frames with"),
 ])
 def test_stream_rejects_options_that_do_not_go_together(random_b0_checkpoint, capsys, arguments, message):
     with pytest.raises(SystemExit) as exited:

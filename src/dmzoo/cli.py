@@ -604,7 +604,7 @@ def stream_main(argv: Sequence[str]) -> int:
             size, depth_range = (args.height, args.width), args.depth_range
         else:
             layout = stream.playback_layout(args.playback, args.layout)
-            settings, layout_options = predict_options(args.option, layout)
+            settings, layout_options = predict_options(args.option, layout, "dmzoo stream")
             depth_range = settings.pop("depth_range", args.depth_range)
             settings.pop("depth_scale", None)  # the layout knows its depth units
             capture = open_capture(layout, args.playback, **settings, **layout_options)

@@ -283,9 +283,10 @@ PREDICT_READER_SETTINGS = ("stride", "confidence_threshold", "grid", "depth_scal
 """The DataModule arguments ``dmzoo predict --input`` reads frames with (its options of the same names)."""
 
 
-def predict_options(texts: Sequence[str], layout: str) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``dmzoo predict``'s ``-o`` options, with the meaning they have in ``verify-data`` and configs:
-    (reader settings of :data:`PREDICT_READER_SETTINGS`, capture layout options)."""
+def predict_options(texts: Sequence[str], layout: str, command: str = "dmzoo predict"
+                    ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``command``'s ``-o`` options (``dmzoo predict``, ``dmzoo stream``), with the meaning they have in
+    ``verify-data`` and configs: (reader settings of :data:`PREDICT_READER_SETTINGS`, capture layout options)."""
     from dmzoo.data.folder import RGBDFolderDataModule
 
     settings, layout_options = route_options(dict(parse_option(text) for text in texts), RGBDFolderDataModule,
@@ -293,7 +294,7 @@ def predict_options(texts: Sequence[str], layout: str) -> tuple[dict[str, Any], 
     unused = [key for key in settings if key not in PREDICT_READER_SETTINGS]
     if unused:
         raise ValueError(f"option(s) {', '.join(map(repr, unused))} of RGBDFolderDataModule do nothing in "
-                         f"dmzoo predict, which reads frames with {', '.join(PREDICT_READER_SETTINGS)} and the "
+                         f"{command}, which reads frames with {', '.join(PREDICT_READER_SETTINGS)} and the "
                          "layout's own options")
     return settings, layout_options
 
