@@ -245,13 +245,18 @@ def test_stream_plays_the_real_recordings_end_to_end(tmp_path, random_b0_checkpo
 @pytest.mark.parametrize("arguments, message", [
     (["--camera", "realsense", "--no-realtime"], "--no-realtime is for --playback: a live camera does not wait"),
     (["--playback", "take.bag", "--ply"], "--ply writes into the --out folder; pass --out DIR"),
-    (["--playback", str(BAG), "-o", "val_fraction=0.2"],
-     "option(s) 'val_fraction' of RGBDFolderDataModule do nothing in dmzoo stream, which reads frames with"),
 ])
 def test_stream_rejects_options_that_do_not_go_together(random_b0_checkpoint, capsys, arguments, message):
     with pytest.raises(SystemExit) as exited:
         main(["stream", "--checkpoint", str(random_b0_checkpoint), *arguments])
     assert exited.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_a_datamodule_option_that_does_nothing_in_stream_is_named_with_stream(random_b0_checkpoint, capsys):
+    assert main(["stream", "--checkpoint", str(random_b0_checkpoint), "--playback", str(BAG), "-o",
+                 "val_fraction=0.2"]) == 2
+    assert ("dmzoo stream: error: option(s) 'val_fraction' of RGBDFolderDataModule do nothing in dmzoo stream, "
+            "which reads frames with") in capsys.readouterr().err
 
 
 def test_stream_from_a_camera_says_when_none_is_connected(random_b0_checkpoint, capsys):
