@@ -130,7 +130,9 @@ def test_loss_ablation_smoke(tmp_path, dataset, table, precision):
     check_table(out, table, list(PAPER[table]["rows"]))
 
 
-@pytest.mark.parametrize("precision", ["bf16-mixed"], indirect=True)
+# fp32: bf16 on a CPU without it took this test 285 s of a 16-minute suite; the bf16 training of the
+# comparison models is checked by test_mp3d_table_smoke_and_rerun_skips (both precisions).
+@pytest.mark.parametrize("precision", ["32-true"], indirect=True)
 def test_nyu_sampling_smoke(tmp_path, precision):
     load("nyu_sampling").main(["--out", str(tmp_path)])
     sparse = [c for c in [*PAPER["nyu_test"]["columns"], *PAPER["nyu_test"]["extra_metrics"]] if c.startswith("sparse")]
