@@ -206,7 +206,6 @@ def test_stream_in_realtime_counts_every_frame_it_was_given(tmp_path, random_b0_
 
 
 def test_stream_plays_a_ros2_bag_by_its_suffix(tmp_path, random_b0_checkpoint, capsys):
-    pytest.importorskip("rosbags")
     from fixtures import rosbags as R
 
     R.write_bag(tmp_path / "take", "mcap", frames=3)

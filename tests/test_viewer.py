@@ -8,15 +8,15 @@ import pyarrow as pa
 import pytest
 from PIL import Image
 
-rr = pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+import rerun as rr
+from rerun.chunk import RrdReader
 
-from dmzoo.cli import main  # noqa: E402
-from dmzoo.data.layouts import open_capture  # noqa: E402
-from dmzoo.inference import Intrinsics, point_cloud  # noqa: E402
-from dmzoo.runtimes import CompletionSession  # noqa: E402
-from dmzoo.viewer import RerunLog, _viewer_executable, viewer_environment  # noqa: E402
-from fixtures import captures as F  # noqa: E402
+from dmzoo.cli import main
+from dmzoo.data.layouts import open_capture
+from dmzoo.inference import Intrinsics, point_cloud
+from dmzoo.runtimes import CompletionSession
+from dmzoo.viewer import RerunLog, _viewer_executable, viewer_environment
+from fixtures import captures as F
 
 ENTITIES = {"/world", "/world/camera", "/world/camera/rgb", "/world/camera/sensor_depth",
             "/world/camera/completed_depth", "/world/points"}
@@ -151,8 +151,7 @@ def test_the_installed_viewer_program_keeps_no_analytics_in_dmzoos_environment(t
     """The real ``rerun`` program, in an empty home: under the environment dmzoo starts it with, its
     analytics write nothing (no config, no event queue); without it they do (the check can fail)."""
     executable = _viewer_executable()
-    if executable is None:
-        pytest.skip("no rerun program installed")
+    assert executable is not None, "rerun-sdk installs the rerun program beside Python; reinstall dmzoo[viewer]"
 
     def files_written(environment, home):
         home.mkdir()
