@@ -24,7 +24,7 @@ with the pure-Python ``rosbags`` library (the ``rosbag`` extra).
   time), if within ``max_time_difference`` seconds; others are problems.
 * **The empty-read trap:** a ROS 2 ``metadata.yaml`` that disagrees with its storage file (a
   copied or re-recorded bag) makes readers that trust it return no messages. dmzoo reads the
-  storage files themselves, counts the messages and reports any disagreement as a problem.
+  storage files themselves, counts the messages of the topics it reads and reports any disagreement as a problem.
 
 Frames are named by the depth image's stamp in nanoseconds; ``time(i)`` is that stamp in seconds.
 """
@@ -403,7 +403,7 @@ class RosbagSource(CaptureSource):
     # --- CaptureSource --------------------------------------------------------------------------
     def _index(self) -> tuple[list[_RosFrame], list[Problem]]:
         topics = self._topics()
-        problems = self._count_check(topics)
+        problems: list[Problem] = []
         depth_name, color_name, depth_first, color_first = self._choose(topics)
         for name in (depth_name, color_name):
             K, note = self._camera_info(topics, name)
@@ -429,11 +429,13 @@ class RosbagSource(CaptureSource):
                                  f"needs; record the camera_info topics too")
         depth = self._stamps(topics[depth_name])
         color = self._stamps(topics[color_name])
+        problems[:0] = self._count_check({depth_name: len(depth), color_name: len(color)})
         frames = self._pair(depth, color, problems)
         return frames, problems
 
-    def _count_check(self, topics: dict[str, list[_Topic]]) -> list[Problem]:
-        """Problems where a ROS 2 folder's metadata.yaml disagrees with what its storage files hold."""
+    def _count_check(self, held: dict[str, int]) -> list[Problem]:
+        """Problems where a ROS 2 folder's metadata.yaml disagrees with the messages its storage files
+        hold on the topics read (``held``: topic -> count, from indexing them)."""
         metadata = self.root / "metadata.yaml" if self.root.is_dir() else None
         if metadata is None or not metadata.is_file():
             return []
@@ -451,13 +453,10 @@ class RosbagSource(CaptureSource):
         unlisted = sorted(p.name for p in self._files if p.name not in listed)
         if unlisted:
             problems.append(Problem(os.fspath(metadata), f"does not list {', '.join(unlisted)}; dmzoo reads them anyway"))
-        for name, group in sorted(topics.items()):
-            if group[0].msgtype not in (IMAGE, COMPRESSED):
-                continue
-            held = sum(1 for topic in group for _ in self._messages(topic))
-            if declared.get(name, 0) != held:
+        for name, count in sorted(held.items()):
+            if declared.get(name, 0) != count:
                 problems.append(Problem(os.fspath(metadata), f"says {declared.get(name, 0)} messages on {name}, the "
-                                                             f"storage files hold {held}; dmzoo reads the storage files"))
+                                                             f"storage files hold {count}; dmzoo reads the storage files"))
         return problems
 
     def _stamps(self, group: list[_Topic]) -> list[_Message]:
