@@ -24,7 +24,8 @@ with the pure-Python ``rosbags`` library (the ``rosbag`` extra).
   time), if within ``max_time_difference`` seconds; others are problems.
 * **The empty-read trap:** a ROS 2 ``metadata.yaml`` that disagrees with its storage file (a
   copied or re-recorded bag) makes readers that trust it return no messages. dmzoo reads the
-  storage files themselves, counts the messages of the topics it reads and reports any disagreement as a problem.
+  storage files themselves, counts the messages of the topics it reads and reports any
+  disagreement as a problem.
 
 Frames are named by the depth image's stamp in nanoseconds; ``time(i)`` is that stamp in seconds.
 """
