@@ -4,12 +4,12 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.dmzoo-installed
 
-.PHONY: install test demo benchmarks model-table reproducing-doc fuzz fuzz-ci
+.PHONY: install test demo benchmarks model-table reproducing-doc docs fuzz fuzz-ci
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[test,onnx,openvino,video,promptda,rosbag,realsense,viewer]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test,onnx,openvino,video,promptda,rosbag,realsense,viewer,docs]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -30,11 +30,19 @@ demo: $(STAMP)
 benchmarks: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider tests/test_benchmarks.py
 
+# The model table and the weights' licences, in the README and on the site's models page.
 model-table: $(STAMP)
-	$(PY) scripts/model_table.py --update README.md
+	$(PY) scripts/model_table.py --update README.md docs/models.md
 
 reproducing-doc: $(STAMP)
 	$(PY) scripts/reproducing_doc.py --update docs/reproducing.md
+
+# The docs site (mkdocs.yml) into site/, with the docs extra that $(STAMP) installs: a strict
+# build, which fails on any warning (a broken link or anchor, a page left out of nav, a docstring
+# griffe cannot read). It builds the committed generated blocks (make model-table, make
+# reproducing-doc; the tests fail when those are stale) and reads the API from src/ statically.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict --site-dir site
 
 # Coverage-guided fuzzing (atheris) of every parser of untrusted files: FUZZ_SECONDS per target,
 # FUZZ_JOBS targets at once; findings go to fuzz/crashes/ (see fuzz/runner.py).

@@ -1,10 +1,12 @@
-"""Generate the README's model table from the registry (``make model-table``).
+"""Generate the model table and the weights' licences from the registry (``make model-table``).
 
-Counts parameters of every registered model and, with ``--update README.md``, rewrites the block
-between the ``<!-- model-table -->`` markers; without it, prints the table. The licence columns
-come from each model class's ``code_licence`` and ``weights_licence`` (a comparison model's code
-is dmzoo's port, under dmzoo's licence, of code under ``code_licence``), the weights' only where
-the model has trained weights (a pretrained tag).
+Counts parameters of every registered model and, with ``--update README.md docs/models.md``,
+rewrites the block between the ``<!-- model-table -->`` markers and the one between the
+``<!-- weight-licences -->`` markers in each file that has them; without it, prints both. The
+licence columns come from each model class's ``code_licence`` and ``weights_licence`` (a
+comparison model's code is dmzoo's port, under dmzoo's licence, of code under ``code_licence``),
+the weights' only where the model has trained weights (a pretrained tag); the licence list
+groups every tag by ``dmzoo.list_models(pretrained=True, licences=True)``.
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ DM_LRN_FAMILY = "DM-LRN (Senushkin et al.)"
 PROMPT_DA_FAMILY = "PromptDA (Lin et al., CVPR 2025)"
 PROMPT_DA_ENCODER = {"vits": "DINOv2 ViT-S/14", "vitl": "DINOv2 ViT-L/14"}
 START, END = "<!-- model-table -->", "<!-- /model-table -->"
+LICENCES_START, LICENCES_END = "<!-- weight-licences -->", "<!-- /weight-licences -->"
 HEADER = ["| name | family | variant | encoder | parameters (M) | authors' code (M) | code licence | "
           "weights licence | trained weights |",
           "|---|---|---|---|---:|---:|---|---|---|"]
@@ -96,8 +99,17 @@ def row(name: str) -> str:
             f"{count:.3f} | {f'{official / 1e6:.3f}' if official else '—'} | {licence_columns(name, model)} |")
 
 
+def weight_licences() -> str:
+    """One line per licence of trained weights, with the tags released under it."""
+    by_licence: dict[str, list[str]] = {}
+    for tag, licence in dmzoo.list_models(pretrained=True, licences=True).items():
+        by_licence.setdefault(licence, []).append(f"`{tag}`")
+    return "\n".join(f"- {licence}: {', '.join(tags)}" for licence, tags in sorted(by_licence.items()))
+
+
 def main() -> None:
-    block_main(__doc__.splitlines()[0], "model table", START, END, table)
+    block_main(__doc__.splitlines()[0], {"model table": (START, END, table),
+                                         "weights' licences": (LICENCES_START, LICENCES_END, weight_licences)})
 
 
 if __name__ == "__main__":

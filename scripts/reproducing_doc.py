@@ -38,7 +38,7 @@ def cards() -> str:
 
 
 def main() -> None:
-    block_main(__doc__.splitlines()[0], "protocol cards", START, END, cards)
+    block_main(__doc__.splitlines()[0], {"protocol cards": (START, END, cards)})
 
 
 if __name__ == "__main__":

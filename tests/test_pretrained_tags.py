@@ -273,7 +273,7 @@ def test_the_model_table_row_of_a_comparison_model_has_both_licences(tiny, monke
 
 
 def test_the_readme_model_table_lists_every_registered_model(monkeypatch):
-    """Run ``make model-table`` when this fails (a model was added)."""
+    """Run ``make model-table`` when this fails (a model was added); docs/models.md holds the same block."""
     script = model_table(monkeypatch)
     readme = (ROOT / "README.md").read_text()
     block = readme[readme.index(script.START):readme.index(script.END)]
