@@ -180,26 +180,26 @@ def test_help_lists_every_command_without_lightning_warnings():
     printed = result.stdout + result.stderr
     assert "LightningCLI's args parameter" not in printed and "Warning" not in printed
     lines = result.stdout.splitlines()
-    for group, commands in COMMANDS.items():
-        assert f"{group}:" in lines
-        for name in commands:
-            assert any(line.startswith(f"  {name} ") for line in lines), name
-    assert {"fit", "validate", "test", "predict", "verify-data", "export", "convert", "configs", "recipe"} <= {
-        name for commands in COMMANDS.values() for name in commands}
+    for command in COMMANDS:
+        assert f"{command.group}:" in lines
+        assert any(line.startswith(f"  {command.name} ") for line in lines), command.name
     assert "dm_lrn_b4.mp3d" in result.stdout  # the trained weights a user can name
 
 
-def test_predict_help_shows_the_folder_options_and_the_way_to_lightning(capsys):
+def test_complete_help_shows_the_folder_options_and_predict_help_is_lightnings(capsys):
     with pytest.raises(SystemExit) as exit_info:
-        main(["predict", "--help"])
+        main(["complete", "--help"])
     assert exit_info.value.code == 0
     printed = capsys.readouterr().out
-    for option in ("--model TAG", "--checkpoint", "--input", "--output", "--layout", "--intrinsics FX FY CX CY"):
+    for option in ("--model REF, --checkpoint REF", "--input", "--output", "--layout", "--intrinsics FX FY CX CY"):
         assert option in printed, option
-    assert "dmzoo predict --config FILE --help" in " ".join(printed.split())
-    with pytest.raises(SystemExit):  # with a config it is Lightning's predict, and its help
-        main(["predict", "--config", SAMPLE, "--help"])
-    assert "--trainer.accelerator" in capsys.readouterr().out
+    assert "dmzoo predict --config FILE --ckpt_path CKPT" in " ".join(printed.split())
+    for command in (["predict", "--help"], ["predict", "--config", SAMPLE, "--help"]):
+        with pytest.raises(SystemExit):
+            main(command)
+        printed = capsys.readouterr().out
+        assert "--trainer.accelerator" in printed and "--input" not in printed
+        assert "--verbose: also print Lightning's accelerator banner and tips." in " ".join(printed.split())
 
 
 @pytest.mark.slow
@@ -227,7 +227,7 @@ def test_model_tag_stands_for_the_pretrained_model_in_every_lightning_command(pl
     assert all(torch.equal(value, reference[key]) for key, value in cli.model.model.state_dict().items())
 
 
-def test_predict_takes_a_pretrained_tag(tmp_path, planted_cache, capsys):
+def test_complete_takes_a_pretrained_tag(tmp_path, planted_cache, capsys):
     from fixtures import datasets
     from PIL import Image
 
@@ -240,12 +240,9 @@ def test_predict_takes_a_pretrained_tag(tmp_path, planted_cache, capsys):
                 for stem, paths in files.items()}
     png_scale = 60000 / max(float(depth.max()) for depth in expected.values())  # the reference weights' range
     out = tmp_path / "out"
-    assert main(["predict", "--model", "dm_lrn_b0.mp3d", "--input", str(tmp_path / "frames"),
+    assert main(["complete", "--model", "dm_lrn_b0.mp3d", "--input", str(tmp_path / "frames"),
                  "--output", str(out), "--png-scale", str(png_scale)]) == 0
     assert "wrote 2 frame(s)" in capsys.readouterr().out
     for stem, depth in expected.items():
         written = np.asarray(Image.open(out / f"{stem}_depth.png")).astype(np.int64)
         assert np.abs(written - np.rint(depth * png_scale)).max() <= 1, stem
-    with pytest.raises(SystemExit) as exit_info:
-        main(["predict", "--model", "dm_lrn_b9.mp3d", "--input", "x", "--output", "y"])
-    assert exit_info.value.code == 2 and "invalid choice: 'dm_lrn_b9.mp3d'" in capsys.readouterr().err

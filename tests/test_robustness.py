@@ -352,7 +352,7 @@ def test_predict_errors_are_one_line_and_leave_no_partial_files(tmp_path, capsys
     frames, out = tmp_path / "frames", tmp_path / "out"
     F.write_rgbd_folder(frames, 2)
     good = str(write_checkpoint(tmp_path / "good.ckpt"))
-    predict = ["predict", "--input", str(frames), "--output", str(out)]
+    predict = ["complete", "--input", str(frames), "--output", str(out)]
 
     assert main([*predict, "--checkpoint", str(nan_checkpoint(tmp_path))]) == 2
     err = capsys.readouterr().err

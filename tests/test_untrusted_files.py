@@ -242,7 +242,7 @@ def test_o_sends_each_key_to_the_layout_or_the_datamodule_by_name(tmp_path):
     settings, layout = predict_options(["stride=2", "camera=freiburg1", "depth_range=(0.1, 9)"], "tum")
     assert settings == {"stride": 2, "depth_range": (0.1, 9)} and layout == {"camera": "freiburg1"}
     with pytest.raises(ValueError, match=r"option\(s\) 'batch_size' of RGBDFolderDataModule do nothing in dmzoo "
-                                         r"predict, which reads frames with stride, confidence_threshold"):
+                                         r"complete, which reads frames with stride, confidence_threshold"):
         predict_options(["batch_size=4"], "tum")
     with pytest.raises(ValueError, match=r"unknown option\(s\) 'camera': -o takes an argument of "
                                          r"RGBDFolderDataModule \([^)]*\)$"):
@@ -254,7 +254,7 @@ def test_one_frame_capture_is_usable_for_predict_and_says_why_not_for_fit(tmp_pa
     capture = C.write_tum(tmp_path, frames=1)
     status, text = verify(["tum", str(capture.root)])
     assert status == 0, text
-    assert "  predict  yes: 1 frame (dmzoo predict --input)" in text
+    assert "  predict  yes: 1 frame (dmzoo complete)" in text
     assert "  fit      no: the val split has no usable frames (1 usable frame in all; it needs one for each split" in text
     assert text.rstrip().endswith("usable for predict (not fit, test): no problems found.")
     capture = C.write_redwood(tmp_path / "ten", frames=10)

@@ -1,6 +1,6 @@
 """One way to run an experiment: a shipped config plus overrides, through ``dmzoo fit``'s CLI.
 
-:func:`run` builds :class:`~dmzoo.cli.DmzooCLI` (the LightningCLI subclass behind ``dmzoo
+:func:`run` builds :class:`~dmzoo.lightning_cli.DmzooCLI` (the LightningCLI subclass behind ``dmzoo
 fit``) from a config and a few overrides, so a recipe, the demo and ``dmzoo fit --config NAME
 --key value ...`` train the identical run from the identical resolved config. A recipe describes
 its runs as :class:`Experiment` objects (a config name and overrides) and calls
@@ -28,7 +28,7 @@ import lightning as L
 import yaml
 
 from dmzoo.checkpoint_io import newest_intact_checkpoint, read_lightning_checkpoint
-from dmzoo.cli import DmzooCLI
+from dmzoo.lightning_cli import DmzooCLI
 from dmzoo.distributed import BatchSplitError
 from dmzoo.protocol import format_card, protocol_card, protocol_line
 from dmzoo.recipes import PAPER_RESULTS, config_path

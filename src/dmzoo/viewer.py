@@ -2,7 +2,7 @@
 
 Needs ``rerun-sdk`` (``pip install 'dmzoo[viewer]'``). :class:`RerunLog` writes a ``.rrd``
 recording (open it with ``rerun FILE.rrd``) or streams to a Rerun Viewer it starts. It is a
-:data:`~dmzoo.inference.FrameCallback`: ``dmzoo predict --rerun`` and ``dmzoo stream --rerun``
+:data:`~dmzoo.inference.FrameCallback`: ``dmzoo complete --rerun`` and ``dmzoo stream --rerun``
 call it with every completed frame. Entities (metres; the camera frame is the world frame,
 x right, y down, z forward):
 

@@ -171,7 +171,7 @@ def _split_use(reports: dict[str, SplitReport], splits: Sequence[str], what: Seq
 def usage(reports: Sequence[SplitReport], *, all_frames_predict: bool) -> list[tuple[str, bool, str]]:
     """(use, possible, why) for predict, fit and test.
 
-    ``all_frames_predict``: ``dmzoo predict --input`` reads every frame of the root (folders and
+    ``all_frames_predict``: ``dmzoo complete`` reads every frame of the root (folders and
     capture layouts), so predict counts the usable frames of all splits; else the predict split
     (or the test split) of ``dmzoo predict --config``.
     """
@@ -179,7 +179,7 @@ def usage(reports: Sequence[SplitReport], *, all_frames_predict: bool) -> list[t
     uses = []
     if all_frames_predict:
         count = len({name for report in reports for name in _good_frames(report)})
-        uses.append(("predict", count > 0, f"yes: {count} frame{'s' * (count != 1)} (dmzoo predict --input)"
+        uses.append(("predict", count > 0, f"yes: {count} frame{'s' * (count != 1)} (dmzoo complete)"
                      if count else "no: no frame reads well"))
     else:
         split = "predict" if "predict" in by_split else "test"
@@ -280,12 +280,12 @@ def route_options(options: dict[str, Any], datamodule: type[DepthDataModule],
 
 
 PREDICT_READER_SETTINGS = ("stride", "confidence_threshold", "grid", "depth_scale", "depth_range")
-"""The DataModule arguments ``dmzoo predict --input`` reads frames with (its options of the same names)."""
+"""The DataModule arguments ``dmzoo complete`` reads frames with (its options of the same names)."""
 
 
-def predict_options(texts: Sequence[str], layout: str, command: str = "dmzoo predict"
+def predict_options(texts: Sequence[str], layout: str, command: str = "dmzoo complete"
                     ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``command``'s ``-o`` options (``dmzoo predict``, ``dmzoo stream``), with the meaning they have in
+    """``command``'s ``-o`` options (``dmzoo complete``, ``dmzoo stream``), with the meaning they have in
     ``verify-data`` and configs: (reader settings of :data:`PREDICT_READER_SETTINGS`, capture layout options)."""
     from dmzoo.data.folder import RGBDFolderDataModule
 

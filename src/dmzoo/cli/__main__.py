@@ -1,0 +1,4 @@
+"""``python -m dmzoo.cli``: the ``dmzoo`` command."""
+from dmzoo.cli import main
+
+raise SystemExit(main())
