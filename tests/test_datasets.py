@@ -13,7 +13,8 @@ from PIL import Image
 
 from fixtures import datasets as F
 from dmzoo.data.augment import AugmentationConfig, JointAugmentation, crop_origin
-from dmzoo.data.base import aspect_window, collate_batch, holdout_indices
+from dmzoo.data.datamodule import holdout_indices
+from dmzoo.data.dataset import collate_batch
 from dmzoo.data.folder import RGBDFolderDataModule
 from dmzoo.data.io import DataError, read_depth_png, resize_depth
 from dmzoo.data.kitti import KittiDepthCompletionDataModule
@@ -23,6 +24,7 @@ from dmzoo.data.emulation import (BlurredNoiseCorruption, ComposeEmulators, Felz
                                 UniformPointSampling, seeded_rng)
 from dmzoo.data.scannet import (ScanNetDataModule, read_test_list, select_test_frames, split_scenes,
                                 write_test_list)
+from dmzoo.data.sources import aspect_window
 
 
 class DropHalf:
@@ -454,7 +456,9 @@ def test_kitti_anonymous_test_set_has_no_ground_truth(kitti):
     assert item["gt"].abs().sum().item() == 0 and item["depth"][0, 0, 0].item() == 1.0
     dm = KittiDepthCompletionDataModule(kitti.root, kitti.raw_root, test_set="anonymous",
                                         eval_input_mode="emulate_from_gt", emulator=DropHalf())
-    with pytest.raises(ValueError, match="has no ground truth here"):
+    with pytest.raises(ValueError, match=r"^KITTI depth completion \(test\) has no ground truth, so "
+                                         r"input_mode='emulate_from_gt' is impossible; use "
+                                         r"input_mode='emulate_from_sensor' \(the paper's"):
         dm.build_dataset("test")
 
 
@@ -623,6 +627,9 @@ def test_input_mode_and_emulator_errors(tmp_path):
             RGBDFolderDataModule(tmp_path, input_mode=mode)
     with pytest.raises(ValueError, match="emulator_kwargs are only used with an emulator name"):
         RGBDFolderDataModule(tmp_path, emulator=DropHalf(), emulator_kwargs={"rate": 0.1})
+    with pytest.raises(ValueError, match="emulator must be a name for dmzoo.data.emulation.build_emulator or a "
+                                         "callable, got int"):
+        RGBDFolderDataModule(tmp_path, emulator=3)  # refused when built, before any split is read
     assert {cls.metric_kind for cls in (MatterportDataModule, ScanNetDataModule, NYUv2DataModule,
                                         RGBDFolderDataModule)} == {"indoor"}
 

@@ -20,8 +20,8 @@ import torch
 
 from fixtures import datasets as F
 from dmzoo import DepthCompletionSystem, complete, create_model
-from dmzoo.atomic import atomic_paths
-from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint, write_atomically
+from dmzoo.atomic import atomic_paths, write_atomically
+from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.cli import main
 from dmzoo.data.folder import RGBDFolderDataModule
 from dmzoo.data.io import DataError, read_depth_array
@@ -274,7 +274,7 @@ def test_skip_bad_frames_logs_and_verify_on_setup_stops_before_training(tmp_path
                                       emulator="uniform")
     datamodule.setup("fit")
     train = datamodule.datasets["train"]
-    with caplog.at_level(logging.WARNING, logger="dmzoo.data.base"):
+    with caplog.at_level(logging.WARNING, logger="dmzoo.data.dataset"):
         names = [train[i]["name"] for i in range(len(train))]
     assert "frame_0001" not in names and "skipped frame frame_0001" in caplog.text and "frame_0001.png" in caplog.text
     strict = RGBDFolderDataModule(tmp_path, val_fraction=0.2, verify_on_setup=True, emulator="uniform")

@@ -31,8 +31,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from dmzoo.checkpoint_io import write_atomically
-from dmzoo.data.base import rgb_to_tensor
+from dmzoo.atomic import write_atomically
+from dmzoo.data.dataset import rgb_to_tensor
 from dmzoo.data.io import PLAUSIBLE_DEPTH_M, UINT16_INVALID, DataError, check_depth_plausible
 from dmzoo.data.layouts import CaptureSource
 from dmzoo.models import PRETRAINED, list_models
@@ -246,7 +246,7 @@ def write_color_png(path: str | os.PathLike, depth: np.ndarray, cmap: str = "tur
     """Write depth colourised with ``cmap`` over its 1st..99th percentile (near = low end of the map)."""
     from PIL import Image
 
-    from dmzoo.callbacks import colourise  # matplotlib loads only here
+    from dmzoo.colour import colourise  # matplotlib loads only here
 
     valid = np.isfinite(depth) & (depth > 0)
     vmin, vmax = np.percentile(depth[valid], [1, 99]) if valid.any() else (0.0, 1.0)

@@ -523,7 +523,7 @@ class CompletionSession:
                  invalid_value: int | None = UINT16_INVALID,
                  depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M) -> np.ndarray:
         """One frame, as :func:`dmzoo.inference.complete` takes and returns it (same checks)."""
-        from dmzoo.data.base import rgb_to_tensor
+        from dmzoo.data.dataset import rgb_to_tensor
         from dmzoo.inference import _checked_prediction, _prepared_depth
 
         depth = _prepared_depth(rgb, depth, depth_scale, invalid_value, depth_range)
@@ -551,7 +551,7 @@ def session_for(model_or_checkpoint: Any, runtime: Runtime | None, align_median:
 # ------------------------------------------------------------------------------------- int8
 def _calibration_frames(folder: str | os.PathLike, depth_scale: float | None, limit: int) -> Iterator[dict]:
     """``{"rgb", "depth"}`` network inputs of the frames of a ``rgb/`` + ``depth/`` folder."""
-    from dmzoo.data.base import rgb_to_tensor
+    from dmzoo.data.dataset import rgb_to_tensor
     from dmzoo.data.folder import DEPTH_SUFFIXES, RGB_SUFFIXES, index_folder
     from dmzoo.data.io import DataError, read_depth_array, read_rgb, require_dir, resize_rgb
 

@@ -5,7 +5,7 @@ metres, 0 = missing), ``gt`` (B,1,H,W ground truth in metres, 0 = invalid) and `
 sample ids).
 """
 from dmzoo.data import emulation
-from dmzoo.data.base import DepthDataModule
+from dmzoo.data.datamodule import DepthDataModule
 from dmzoo.data.folder import RGBDFolderDataModule
 from dmzoo.data.kitti import KittiDepthCompletionDataModule
 from dmzoo.data.matterport import MatterportDataModule

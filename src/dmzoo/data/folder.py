@@ -25,11 +25,12 @@ import os
 from pathlib import Path
 from typing import Any
 
-from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split, holdout_indices
+from dmzoo.data.datamodule import DepthDataModule, Split, holdout_indices
 from dmzoo.data.io import DataError, require_dir
 from dmzoo.data.layouts import LAYOUTS, CaptureSource, open_capture, split_capture
 from dmzoo.data.layouts.base import Grid
 from dmzoo.data.registry import register_datamodule
+from dmzoo.data.sources import Discovery, PairedFileSource, PairedFrame, Problem
 
 RGB_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEPTH_SUFFIXES = (".png", ".tif", ".tiff", ".npy")

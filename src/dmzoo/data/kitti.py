@@ -24,9 +24,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from dmzoo.data.augment import FLIP_ONLY, AugmentationConfig
-from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split
+from dmzoo.data.datamodule import DepthDataModule, Split
 from dmzoo.data.io import read_depth_png, require_dir
 from dmzoo.data.registry import register_datamodule
+from dmzoo.data.sources import Discovery, PairedFileSource, PairedFrame, Problem
 
 KITTI_DEPTH_SCALE = 256.0
 """Stored PNG value of one metre."""
@@ -61,7 +62,7 @@ class KittiDepthCompletionDataModule(DepthDataModule):
         train_crop: default (256, 1216) from the bottom.  eval_crop: default None (full frames).
         augment: default horizontal flip only (the paper).
         input_mode: default ``"sensor"`` (LiDAR in, accumulated ground truth as target).
-        **kwargs: shared options of :class:`~dmzoo.data.base.DepthDataModule`.
+        **kwargs: shared options of :class:`~dmzoo.data.datamodule.DepthDataModule`.
     """
 
     dataset_name = "KITTI depth completion"

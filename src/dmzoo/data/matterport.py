@@ -41,9 +41,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 from dmzoo.data.augment import AugmentationConfig
-from dmzoo.data.base import DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, RawSample, Split
+from dmzoo.data.datamodule import DepthDataModule, Split
 from dmzoo.data.io import DataError, read_depth_png, read_rgb, require_file, resize_rgb
 from dmzoo.data.registry import register_datamodule
+from dmzoo.data.sources import Discovery, PairedFileSource, PairedFrame, Problem, RawSample
 from dmzoo.models.comparison.huang import boundary_from_png, normals_from_png
 
 MATTERPORT_DEPTH_SCALE = 4000.0
@@ -108,7 +109,7 @@ class MatterportDataModule(DepthDataModule):
             the module docstring); needs Huang's layout, and no augmentation (flips would have
             to mirror the normals). Maps of another size than ``image_size`` are resized by area
             averaging, like the colour.
-        **kwargs: the shared options of :class:`~dmzoo.data.base.DepthDataModule`.
+        **kwargs: the shared options of :class:`~dmzoo.data.datamodule.DepthDataModule`.
     """
 
     dataset_name = "Matterport3D"

@@ -41,11 +41,12 @@ import h5py
 import numpy as np
 
 from dmzoo.data.augment import AugmentationConfig
-from dmzoo.data.base import DepthDataModule, Discovery, FrameSource, Problem, RawSample, Split
+from dmzoo.data.datamodule import DepthDataModule, Split
 from dmzoo.data.hdf5 import Checked, read_dataset
 from dmzoo.data.io import (DataError, DepthInterpolation, check_depth, require_dir, require_file, resize_depth,
                            resize_rgb_bilinear)
 from dmzoo.data.registry import register_datamodule
+from dmzoo.data.sources import Discovery, FrameSource, Problem, RawSample
 
 Protocol = Literal["semi_dense", "sparse"]
 SparseSource = Literal["sensor", "ma_karaman"]
@@ -452,7 +453,7 @@ class NYUv2DataModule(DepthDataModule):
             ``emulate_from_sensor`` / ``emulate_from_sensor_with_gt``, from ma_karaman
             ``emulate_from_gt`` for both, with ``uniform`` and ``num_points=500``.
         augment: training augmentation; off by default, as in the paper.
-        **kwargs: shared options of :class:`~dmzoo.data.base.DepthDataModule`.
+        **kwargs: shared options of :class:`~dmzoo.data.datamodule.DepthDataModule`.
     """
 
     dataset_name = "NYUv2"

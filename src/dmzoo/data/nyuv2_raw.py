@@ -42,13 +42,14 @@ import numpy as np
 
 from dmzoo.atomic import write_atomically
 from dmzoo.data.augment import AugmentationConfig
-from dmzoo.data.base import DepthDataModule, Discovery, FrameListSource, Problem, RawSample, Split
+from dmzoo.data.datamodule import DepthDataModule, Split
 from dmzoo.data.io import DataError, DepthInterpolation, read_rgb, require_dir, require_file
 from dmzoo.data.hdf5 import read_dataset
 from dmzoo.data.nyuv2 import (MAX_SPLIT_INDICES, NYU_FRAME, PAPER_CROP, PAPER_SIZE, crop_and_resize, discover_labeled,
                               read_splits)
 from dmzoo.data.registration import register_depth
 from dmzoo.data.registry import register_datamodule
+from dmzoo.data.sources import Discovery, FrameListSource, Problem, RawSample
 
 # Camera parameters of the NYU Depth V2 toolbox, camera_params.m (calibrated there with RGBDemo).
 FX_RGB, FY_RGB = 5.1885790117450188e+02, 5.1946961112127485e+02
@@ -451,7 +452,7 @@ class NYUv2RawDataModule(DepthDataModule):
             0.57 MB per 256x320 frame); None processes every frame on every visit. One folder
             serves every worker, rank and run, and several settings side by side.
             ``dmzoo verify-data nyuv2_raw ROOT -o cache_dir=DIR`` fills it ahead of training.
-        **kwargs: shared options of :class:`~dmzoo.data.base.DepthDataModule`.
+        **kwargs: shared options of :class:`~dmzoo.data.datamodule.DepthDataModule`.
     """
 
     dataset_name = "NYUv2 raw"

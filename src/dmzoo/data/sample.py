@@ -5,7 +5,7 @@ ground-truth disparity, both downsampled x4 from the full-size set; non-finite d
 pixels without ground truth (about 7 %). Depth follows from the calibration scaled by the same
 factor: ``depth_mm = baseline * focal / (disparity + doffs)``.
 
-:class:`MotorcycleDataModule` serves it through the shared :class:`~dmzoo.data.base.DepthDataModule`
+:class:`MotorcycleDataModule` serves it through the shared :class:`~dmzoo.data.datamodule.DepthDataModule`
 pipeline like every dataset: its frame source is one region of the image. Training crops come
 from the left part; validation and test use the right part, which no training crop overlaps. The
 sensor input is emulated from the ground truth (the paper's Felzenszwalb strategy by default);
@@ -20,9 +20,11 @@ from typing import Any
 import numpy as np
 
 from dmzoo.data.augment import FLIP_ONLY
-from dmzoo.data.base import DepthCompletionDataset, DepthDataModule, Discovery, FrameSource, RawSample, Split
+from dmzoo.data.datamodule import DepthDataModule, Split
+from dmzoo.data.dataset import DepthCompletionDataset
 from dmzoo.data.emulation import Emulator
 from dmzoo.data.registry import register_datamodule
+from dmzoo.data.sources import Discovery, FrameSource, RawSample
 
 #: Calibration of Middlebury 2014 Motorcycle at scikit-image's x4-downsampled resolution.
 FOCAL_PX = 994.978
@@ -69,7 +71,7 @@ class RegionSource(FrameSource):
 
 @register_datamodule("sample")
 class MotorcycleDataModule(DepthDataModule):
-    """The embedded Middlebury sample as a :class:`~dmzoo.data.base.DepthDataModule`.
+    """The embedded Middlebury sample as a :class:`~dmzoo.data.datamodule.DepthDataModule`.
 
     Input mode ``emulate_from_gt``; training items are random crops with a horizontal flip,
     evaluation items the whole held-out region (batch 1).

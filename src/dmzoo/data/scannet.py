@@ -27,10 +27,11 @@ import cv2
 import numpy as np
 
 from dmzoo.data.augment import AugmentationConfig
-from dmzoo.data.base import (DepthDataModule, Discovery, PairedFileSource, PairedFrame, Problem, Split,
-                             holdout_indices, mode_uses_gt)
+from dmzoo.data.datamodule import DepthDataModule, Split, holdout_indices
+from dmzoo.data.dataset import mode_uses_gt
 from dmzoo.data.io import DataError, read_depth_png, read_rgb, require_dir, require_file
 from dmzoo.data.registry import register_datamodule
+from dmzoo.data.sources import Discovery, PairedFileSource, PairedFrame, Problem
 
 SCANNET_DEPTH_SCALE = 1000.0
 """SensReader depth PNGs are millimetres."""
@@ -52,7 +53,7 @@ def split_scenes(scenes: Sequence[str], test_fraction: float = 0.2) -> tuple[lis
 
     All scans of one space (``scene0000_00``, ``scene0000_01``, ...) go to the same side, so a
     room never appears in both. Spaces are sorted by id and every ``1 / test_fraction``-th one is
-    held out (see :func:`~dmzoo.data.base.holdout_indices`): deterministic, spread over the id
+    held out (see :func:`~dmzoo.data.datamodule.holdout_indices`): deterministic, spread over the id
     range. The paper says only "20 % of the scenes"; this rule is dmzoo's choice.
     """
     spaces = sorted({_SCENE.match(scene).group("space") for scene in scenes})  # type: ignore[union-attr]
@@ -150,12 +151,12 @@ class ScanNetDataModule(DepthDataModule):
             unless ``resize_mode="crop"``.
         resize_mode: ``"stretch"`` (default: the whole frame, resized) or ``"crop"`` (the
             centred 4:5 window, 480x600, resized undistorted); see
-            :class:`~dmzoo.data.base.PairedFileSource`.
+            :class:`~dmzoo.data.sources.PairedFileSource`.
         depth_scale: stored sensor units per metre (1000: millimetres).
         gt_scale: stored ground-truth units per metre (4000 for Zhang's renderings).
         input_mode: default ``"sensor"``; ``"emulate_from_sensor"`` needs no ``mesh_images``.
         augment: training augmentation; off by default, as in the paper.
-        **kwargs: shared options of :class:`~dmzoo.data.base.DepthDataModule`.
+        **kwargs: shared options of :class:`~dmzoo.data.datamodule.DepthDataModule`.
     """
 
     dataset_name = "ScanNet"

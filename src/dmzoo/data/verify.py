@@ -24,10 +24,11 @@ from typing import Any, TextIO
 import numpy as np
 from torch.utils.data import DataLoader, Dataset
 
-from dmzoo.data.base import DepthDataModule, FrameSource, Problem
+from dmzoo.data.datamodule import DepthDataModule
 from dmzoo.data.io import DataError, check_depth_plausible
 from dmzoo.data.layouts import LAYOUTS, CaptureSource
 from dmzoo.data.registry import get_datamodule, list_datamodules
+from dmzoo.data.sources import FrameSource, Problem
 PLAUSIBLE_MEDIAN_M = {"indoor": (0.1, 20.0), "kitti": (1.0, 100.0)}
 """Range of a frame-median depth in metres outside which the unit is probably wrong."""
 

@@ -25,16 +25,17 @@ from __future__ import annotations
 import os
 from typing import Any
 
-from dmzoo.data.base import Discovery, holdout_indices
+from dmzoo.data.datamodule import holdout_indices
 from dmzoo.data.layouts.arkitscenes import ArkitScenesSource
 from dmzoo.data.layouts.azure_kinect import AzureKinectSource
-from dmzoo.data.layouts.base import CaptureFrame, CaptureSource, SubsetSource
+from dmzoo.data.layouts.base import CaptureFrame, CaptureSource, CaptureSubset
 from dmzoo.data.layouts.realsense import RealSenseSource
 from dmzoo.data.layouts.redwood import RedwoodSource
 from dmzoo.data.layouts.rosbag import RosbagSource
 from dmzoo.data.layouts.scannet_sens import ScanNetSensSource
 from dmzoo.data.layouts.stray import StraySource
 from dmzoo.data.layouts.tum import TumSource
+from dmzoo.data.sources import Discovery
 
 __all__ = ["LAYOUTS", "CaptureFrame", "CaptureSource", "open_capture", "split_capture"]
 
@@ -57,4 +58,4 @@ def split_capture(source: CaptureSource, split: str, val_fraction: float) -> Dis
     the others for train; every frame for predict."""
     held = set(holdout_indices(len(source), val_fraction))
     indices = [i for i in range(len(source)) if split == "predict" or (i in held) != (split == "train")]
-    return Discovery(SubsetSource(source, indices), list(source.problems))
+    return Discovery(CaptureSubset(source, indices), list(source.problems))

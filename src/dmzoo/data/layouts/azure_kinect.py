@@ -43,10 +43,10 @@ from typing import Any
 
 import numpy as np
 
-from dmzoo.data.base import Problem
 from dmzoo.data.io import DataError, _open_image
 from dmzoo.data.layouts.base import CaptureSource, NativeFrame, pinhole
 from dmzoo.data.registration import PixelRays, register_color, register_depth
+from dmzoo.data.sources import Problem
 
 MAX_CALIBRATION_BYTES = 1 << 20
 """The most bytes a calibration.json attachment may have (the SDK's are about 4 KB)."""

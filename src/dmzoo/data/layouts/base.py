@@ -16,10 +16,11 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from dmzoo.data import base
-from dmzoo.data.base import FrameSource, Problem, RawSample
+from dmzoo.data import sources
 from dmzoo.data.io import DataError, _open_image, check_sizes, require_dir, resize_rgb
 from dmzoo.data.registration import register_color, register_depth, resize_depth_nearest, scale_intrinsics
+from dmzoo.data.sources import FrameSource, Problem, RawSample
+from dmzoo.deprecation import renamed
 
 Grid = Literal["depth", "rgb"]
 GRIDS: tuple[str, ...] = ("depth", "rgb")
@@ -65,7 +66,7 @@ class CaptureFrame:
 
 
 class CaptureSource(FrameSource):
-    """A recorder's capture folder as a :class:`~dmzoo.data.base.FrameSource` (no ground truth).
+    """A recorder's capture folder as a :class:`~dmzoo.data.sources.FrameSource` (no ground truth).
 
     Args:
         root: the capture folder.
@@ -217,11 +218,12 @@ def _intrinsics_on(K_rgb: np.ndarray | None, rgb_size: tuple[int, int], K_depth:
         None if K_depth is None else scale_intrinsics(K_depth, depth_size, rgb_size))
 
 
-class SubsetSource(base.SubsetSource):
+class CaptureSubset(sources.SubsetSource):
     """The frames ``indices`` of a :class:`CaptureSource` (one split of a capture), readable natively too."""
 
     def read(self, index: int) -> CaptureFrame:
         return self.source.read(self.indices[index])
+
 
 
 def pinhole(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
@@ -244,3 +246,6 @@ def frames_by_stem(folder: Path, suffixes: tuple[str, ...]) -> dict[str, Path]:
         return {}
     return {entry.stem: entry for entry in sorted(folder.iterdir())
             if entry.is_file() and entry.suffix.lower() in suffixes}
+
+
+__getattr__ = renamed(__name__, globals(), {"SubsetSource": "CaptureSubset"})

@@ -51,7 +51,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from dmzoo.data.base import Problem
 from dmzoo.data.io import MAX_IMAGE_PIXELS, DataError, check_image_size, check_intrinsics
 from dmzoo.data.layouts.base import CaptureSource, NativeFrame
 from dmzoo.data.layouts.ros1_bag import Ros1Bag
@@ -64,6 +63,7 @@ from dmzoo.data.realsense_align import (
     depth_to_color_transform,
     rotation_from_quaternion,
 )
+from dmzoo.data.sources import Problem
 
 DEFAULT_FPS = 30
 """The frame rate assumed where a recording gives none (the default tolerance is half its period)."""

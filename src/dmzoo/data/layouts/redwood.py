@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dmzoo.data.base import Problem
 from dmzoo.data.io import DataError, check_intrinsics, read_depth_png, read_rgb, require_dir
 from dmzoo.data.layouts.base import MILLIMETRES, CaptureSource, NativeFrame, frames_by_stem
 from dmzoo.data.registration import scale_intrinsics
+from dmzoo.data.sources import Problem
 
 COLOUR_SUFFIXES = (".jpg", ".jpeg", ".png")
 

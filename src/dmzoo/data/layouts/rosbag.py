@@ -42,11 +42,11 @@ from typing import Any
 import cv2
 import numpy as np
 
-from dmzoo.data.base import Problem
 from dmzoo.data.io import DataError, check_image_size, check_intrinsics
 from dmzoo.data.layouts.base import MILLIMETRES, CaptureSource, NativeFrame
 from dmzoo.data.layouts.ros1_bag import Ros1Bag
 from dmzoo.data.layouts.ros_images import image_array
+from dmzoo.data.sources import Problem
 
 ROS1_SUFFIXES = (".bag",)
 ROS2_SUFFIXES = (".db3", ".mcap")

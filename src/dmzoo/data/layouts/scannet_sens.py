@@ -32,9 +32,9 @@ from typing import Any, BinaryIO
 import cv2
 import numpy as np
 
-from dmzoo.data.base import Problem
 from dmzoo.data.io import DataError, _open_image, check_image_size, check_intrinsics
 from dmzoo.data.layouts.base import CaptureSource, NativeFrame
+from dmzoo.data.sources import Problem
 
 SENS_VERSION = 4
 _MATRICES = struct.Struct("<64f")

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dmzoo.data.base import Problem
 from dmzoo.data.io import DataError, check_intrinsics, check_sizes, read_depth_png, require_dir
 from dmzoo.data.layouts.base import MILLIMETRES, CaptureSource, NativeFrame, frames_by_stem, read_confidence_png
 from dmzoo.data.layouts.video import VideoFrames
 from dmzoo.data.registration import scale_intrinsics
+from dmzoo.data.sources import Problem
 
 
 def read_camera_matrix_csv(path: Path) -> np.ndarray:

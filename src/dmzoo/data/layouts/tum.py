@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from dmzoo.data.base import Problem
 from dmzoo.data.io import DataError, check_intrinsics, read_depth_png, read_rgb, require_file
 from dmzoo.data.layouts.base import CaptureSource, NativeFrame, pinhole
+from dmzoo.data.sources import Problem
 
 TUM_DEPTH_SCALE = 5000.0
 """TUM depth PNGs store 5000 units per metre."""
