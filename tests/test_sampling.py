@@ -474,6 +474,20 @@ def test_disk_cache_is_shared_between_cache_objects(tmp_path) -> None:
     assert (third.disk_hits, third.misses) == (0, 1)
 
 
+def test_a_cache_write_that_fails_leaves_no_file(tmp_path, monkeypatch) -> None:
+    """Entries are written through dmzoo.atomic: a failure mid-write removes the temporary."""
+    rgb, _ = embedded_sample()
+
+    def fail(handle, **arrays):
+        handle.write(b"PK\x03\x04 half an npz")
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(np, "savez_compressed", fail)
+    with pytest.raises(OSError, match="No space left on device"):
+        SegmentationCache(directory=tmp_path).segments(FelzenszwalbSegmenter(), rgb, key="scene/frame_1")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_folder_as_cache_is_a_shared_disk_tier_that_config_files_can_name(tmp_path) -> None:
     rgb, depth = embedded_sample()
     for name in ("felzenszwalb", "quickshift", "slic"):

@@ -1,9 +1,9 @@
 """Atomic file writes: a reader sees the old file or the complete new one, never a partial one.
 
 Every file dmzoo writes for later reading goes through here: checkpoints, predictions, exported
-models, the runtimes' export cache and downloads. :func:`atomic_paths` gives each destination a
-temporary path of its own beside it (a unique name, so two processes writing one file never share
-a temporary), for writers that take a path (``onnx.save``, ONNX Runtime's optimised-model path,
+models, the runtimes' export cache, downloads and the data caches (segmentations, NYUv2 raw
+frames). :func:`atomic_paths` gives each destination a temporary path of its own beside it (a
+unique name, so two processes writing one file never share a temporary), for writers that take a path (``onnx.save``, ONNX Runtime's optimised-model path,
 ``openvino.save_model``, a download); once the block ends cleanly each temporary is fsynced and
 renamed onto its destination, and on any exception every temporary is removed.
 :func:`write_atomically` is the same for a writer that takes an open binary handle.

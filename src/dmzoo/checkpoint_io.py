@@ -4,10 +4,9 @@ Every file a user hands to dmzoo (a Lightning checkpoint, the authors' release f
 weights) is read through :func:`read_checkpoint`. It never unpickles arbitrary objects, so a
 crafted file cannot run code, and each way a file can be unusable gets one clear message.
 Lightning checkpoints go through :func:`read_lightning_checkpoint`, which also refuses one that
-names a class outside dmzoo. :func:`write_atomically` (from :mod:`dmzoo.atomic`, re-exported here)
-writes files so that a kill never leaves a truncated one (``dmzoo.plugins.SafeCheckpointIO`` uses
-it for Lightning's checkpoints), and :func:`newest_intact_checkpoint` picks what a resume starts
-from. Nothing here needs Lightning.
+names a class outside dmzoo, and :func:`newest_intact_checkpoint` picks what a resume starts
+from. Writing goes through :mod:`dmzoo.atomic` (``write_atomically`` here is a deprecated alias of
+:func:`dmzoo.atomic.write_atomically`). Nothing here needs Lightning.
 """
 from __future__ import annotations
 
@@ -22,7 +21,7 @@ from typing import Any
 
 import torch
 
-from dmzoo.atomic import write_atomically as write_atomically  # re-exported: its home before dmzoo.atomic
+from dmzoo.deprecation import moved
 
 
 class CheckpointError(ValueError):
@@ -139,3 +138,6 @@ def newest_intact_checkpoint(folder: str | Path) -> Path | None:
                f"is older (step {progress[last][0]}) than {chosen.name} (step {progress[chosen][0]})")
         warnings.warn(f"{last} {why}; resuming from {chosen} instead", stacklevel=2)
     return chosen
+
+
+__getattr__ = moved(__name__, {"write_atomically": "dmzoo.atomic"})

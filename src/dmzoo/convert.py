@@ -14,7 +14,8 @@ from pathlib import Path
 import lightning
 import torch
 
-from dmzoo.checkpoint_io import CheckpointError, write_atomically
+from dmzoo.atomic import write_atomically
+from dmzoo.checkpoint_io import CheckpointError
 from dmzoo.models import read_model_weights
 from dmzoo.module import DepthCompletionSystem
 

@@ -8,7 +8,8 @@ from typing import Any
 import torch
 from lightning.fabric.plugins import TorchCheckpointIO
 
-from dmzoo.checkpoint_io import read_lightning_checkpoint, write_atomically
+from dmzoo.atomic import write_atomically
+from dmzoo.checkpoint_io import read_lightning_checkpoint
 
 
 class SafeCheckpointIO(TorchCheckpointIO):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import zipfile
 from collections import OrderedDict
 from collections.abc import Hashable
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from dmzoo.atomic import write_atomically
 from dmzoo.data.emulation.common import describe
 from dmzoo.data.emulation.segmenters import Segmenter
 
@@ -189,16 +189,8 @@ class SegmentationCache:
 
     @staticmethod
     def _save(path: Path, fingerprint: bytes, result: Segments) -> None:
-        handle = tempfile.NamedTemporaryFile(dir=path.parent, prefix=".tmp-", suffix=".npz",
-                                             delete=False)
-        try:
-            with handle:
-                np.savez_compressed(handle, labels=result.labels, areas=result.areas,
-                                    fingerprint=np.frombuffer(fingerprint, dtype=np.uint8))
-            os.replace(handle.name, path)
-        except BaseException:
-            Path(handle.name).unlink(missing_ok=True)
-            raise
+        write_atomically(path, lambda handle: np.savez_compressed(
+            handle, labels=result.labels, areas=result.areas, fingerprint=np.frombuffer(fingerprint, dtype=np.uint8)))
 
 
 _SHARED: SegmentationCache | None = None
