@@ -8,6 +8,7 @@ from timm.layers import DropPath
 
 from dmzoo import DepthCompletionSystem
 from dmzoo.callbacks import BatchNormSchedule, batch_norm_layers, depth_panel
+from dmzoo.colour import colourise
 
 
 class Snapshots(L.Callback):
@@ -89,6 +90,23 @@ def test_schedule_rejects_bad_arguments():
     encoder_only = BatchNormSchedule(submodule="model.encoder").layers(DepthCompletionSystem(model="dm_lrn_b0"))
     everything = BatchNormSchedule().layers(DepthCompletionSystem(model="dm_lrn_b0"))
     assert 0 < len(encoder_only) < len(everything)
+
+
+def test_batch_norm_layers_are_torchs_batch_norms_and_their_subclasses():
+    from timm.layers import BatchNormAct2d
+
+    model = torch.nn.Sequential(torch.nn.BatchNorm1d(2), torch.nn.BatchNorm2d(2), torch.nn.BatchNorm3d(2),
+                                torch.nn.SyncBatchNorm(2), BatchNormAct2d(2), torch.nn.LayerNorm(2),
+                                torch.nn.GroupNorm(1, 2), torch.nn.InstanceNorm2d(2))
+    assert [type(m).__name__ for m in batch_norm_layers(model)] == [
+        "BatchNorm1d", "BatchNorm2d", "BatchNorm3d", "SyncBatchNorm", "BatchNormAct2d"]
+
+
+def test_colourise_maps_the_range_onto_the_colour_map_and_nan_to_black():
+    rgb = colourise(np.array([[0.0, 0.5, 1.0], [2.0, -1.0, np.nan]]), 0.0, 1.0, "gray")
+    assert rgb.dtype == np.uint8 and rgb.shape == (2, 3, 3)
+    grey = np.array([[0, 128, 255], [255, 0, 0]], np.uint8)
+    np.testing.assert_array_equal(rgb, np.repeat(grey[..., None], 3, axis=2))
 
 
 def test_depth_panel_tiles_rgb_sensor_prediction_gt_and_error():

@@ -110,7 +110,7 @@ def test_demo_starts_the_encoder_from_local_imagenet_weights(tmp_path, capsys):
 def test_one_cycle_schedule_spans_the_fit():
     import lightning as L
 
-    from dmzoo.demo import OneCycleSchedule
+    from dmzoo.callbacks import OneCycleSchedule
 
     layer = torch.nn.Linear(2, 1)
     optimizer = torch.optim.Adam(layer.parameters(), lr=1.0)

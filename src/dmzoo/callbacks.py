@@ -1,7 +1,8 @@
-"""Lightning callbacks of the paper's training recipe: the batch-norm schedule and image panels.
+"""Lightning callbacks of the training recipes: the batch-norm and learning-rate schedules, image panels.
 
 - :class:`BatchNormSchedule`: batch norm trains in the first epoch only (paper, section 4), in the
   authors' released form (the whole network in eval mode afterwards) or the paper's wording.
+- :class:`OneCycleSchedule`: a one-cycle learning rate over the whole fit (the demo config's).
 - :class:`ValidationImagePanels`: every validation epoch, one panel per image
   (RGB | sensor | prediction | ground truth | |error|) sent to the logger.
 """
@@ -14,14 +15,21 @@ import lightning as L
 import numpy as np
 import torch
 from torch import nn
-from torch.nn.modules.batchnorm import _BatchNorm
 
-__all__ = ["BatchNormSchedule", "ValidationImagePanels", "batch_norm_layers", "depth_panel"]
+from dmzoo import colour
+from dmzoo.deprecation import moved
+
+__all__ = ["BatchNormSchedule", "OneCycleSchedule", "ValidationImagePanels", "batch_norm_layers", "depth_panel"]
 
 
-def batch_norm_layers(module: nn.Module) -> list[_BatchNorm]:
-    """Every batch-norm layer (1d/2d/3d and SyncBatchNorm) inside ``module``."""
-    return [m for m in module.modules() if isinstance(m, _BatchNorm)]
+#: torch's batch-norm classes (every subclass, timm's ``BatchNormAct2d`` included, is one of them).
+BATCH_NORMS: tuple[type[nn.Module], ...] = (nn.BatchNorm1d, nn.BatchNorm2d, nn.BatchNorm3d, nn.LazyBatchNorm1d,
+                                            nn.LazyBatchNorm2d, nn.LazyBatchNorm3d, nn.SyncBatchNorm)
+
+
+def batch_norm_layers(module: nn.Module) -> list[nn.Module]:
+    """Every batch-norm layer (1d/2d/3d, lazy and SyncBatchNorm: :data:`BATCH_NORMS`) inside ``module``."""
+    return [m for m in module.modules() if isinstance(m, BATCH_NORMS)]
 
 
 class BatchNormSchedule(L.Callback):
@@ -82,7 +90,7 @@ class BatchNormSchedule(L.Callback):
             target = getattr(target, part)
         return target
 
-    def layers(self, pl_module: L.LightningModule) -> list[_BatchNorm]:
+    def layers(self, pl_module: L.LightningModule) -> list[nn.Module]:
         """The batch-norm layers this schedule controls."""
         return batch_norm_layers(self.target(pl_module))
 
@@ -116,15 +124,26 @@ class BatchNormSchedule(L.Callback):
                     parameter.grad = None
 
 
-def colourise(values: np.ndarray, vmin: float, vmax: float, cmap: str) -> np.ndarray:
-    """Map an (H, W) float array to (H, W, 3) uint8 with a matplotlib colour map; NaN -> black."""
-    from matplotlib import colormaps
+class OneCycleSchedule(L.Callback):
+    """A one-cycle learning rate over the whole fit (``torch.optim.lr_scheduler.OneCycleLR``).
 
-    scaled = (values - vmin) / max(vmax - vmin, 1e-12)
-    rgba = colormaps[cmap](np.clip(np.nan_to_num(scaled, nan=0.0), 0.0, 1.0))
-    rgb = (rgba[..., :3] * 255.0 + 0.5).astype(np.uint8)
-    rgb[~np.isfinite(values)] = 0
-    return rgb
+    The cycle spans ``trainer.estimated_stepping_batches``: warm-up to ``max_lr`` over
+    ``pct_start`` of the steps, then cosine annealing to ``max_lr / final_div_factor / 25``.
+    """
+
+    def __init__(self, max_lr: float = 1e-3, pct_start: float = 0.3, final_div_factor: float = 1e3) -> None:
+        super().__init__()
+        self.max_lr, self.pct_start, self.final_div_factor = max_lr, pct_start, final_div_factor
+        self.schedule: torch.optim.lr_scheduler.OneCycleLR | None = None
+
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.schedule = torch.optim.lr_scheduler.OneCycleLR(
+            trainer.optimizers[0], max_lr=self.max_lr, total_steps=max(1, int(trainer.estimated_stepping_batches)),
+            pct_start=self.pct_start, final_div_factor=self.final_div_factor)
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, *args) -> None:
+        if self.schedule is not None and self.schedule.last_epoch + 1 < self.schedule.total_steps:
+            self.schedule.step()
 
 
 def depth_panel(rgb: torch.Tensor, sensor: torch.Tensor, pred: torch.Tensor, gt: torch.Tensor,
@@ -144,10 +163,10 @@ def depth_panel(rgb: torch.Tensor, sensor: torch.Tensor, pred: torch.Tensor, gt:
     error = np.where(valid, np.abs(pred_m - gt_m), np.nan)
     error_max = float(np.percentile(error[valid], 99)) if valid.any() else 1.0
     tiles = [image,
-             colourise(np.where(sensor_m > 0, sensor_m, np.nan), vmin, vmax, cmap),
-             colourise(pred_m, vmin, vmax, cmap),
-             colourise(np.where(valid, gt_m, np.nan), vmin, vmax, cmap),
-             colourise(error, 0.0, error_max, error_cmap)]
+             colour.colourise(np.where(sensor_m > 0, sensor_m, np.nan), vmin, vmax, cmap),
+             colour.colourise(pred_m, vmin, vmax, cmap),
+             colour.colourise(np.where(valid, gt_m, np.nan), vmin, vmax, cmap),
+             colour.colourise(error, 0.0, error_max, error_cmap)]
     return np.concatenate(tiles, axis=1)
 
 
@@ -224,3 +243,6 @@ class ValidationImagePanels(L.Callback):
 
         for i, panel in enumerate(self._panels):
             Image.fromarray(panel).save(folder / f"epoch={epoch}-{i}.png")
+
+
+__getattr__ = moved(__name__, {"colourise": "dmzoo.colour"})

@@ -23,37 +23,15 @@ import argparse
 import time
 from pathlib import Path
 
-import lightning as L
 import numpy as np
 import torch
 import yaml
 
 from dmzoo.baselines import nearest_fill
 from dmzoo.data.sample import MotorcycleDataModule
+from dmzoo.deprecation import moved
 from dmzoo.metrics import build_metrics
 from dmzoo.module import DepthCompletionSystem
-
-
-class OneCycleSchedule(L.Callback):
-    """A one-cycle learning rate over the whole fit (``torch.optim.lr_scheduler.OneCycleLR``).
-
-    The cycle spans ``trainer.estimated_stepping_batches``: warm-up to ``max_lr`` over
-    ``pct_start`` of the steps, then cosine annealing to ``max_lr / final_div_factor / 25``.
-    """
-
-    def __init__(self, max_lr: float = 1e-3, pct_start: float = 0.3, final_div_factor: float = 1e3) -> None:
-        super().__init__()
-        self.max_lr, self.pct_start, self.final_div_factor = max_lr, pct_start, final_div_factor
-        self.schedule: torch.optim.lr_scheduler.OneCycleLR | None = None
-
-    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        self.schedule = torch.optim.lr_scheduler.OneCycleLR(
-            trainer.optimizers[0], max_lr=self.max_lr, total_steps=max(1, int(trainer.estimated_stepping_batches)),
-            pct_start=self.pct_start, final_div_factor=self.final_div_factor)
-
-    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, *args) -> None:
-        if self.schedule is not None and self.schedule.last_epoch + 1 < self.schedule.total_steps:
-            self.schedule.step()
 
 
 #: Columns of the printed table: (metric key, header). Metres, fractions.
@@ -220,6 +198,9 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     print(f"figure: {args.out / 'demo.png'}")
     print(f"took {time.perf_counter() - started:.0f} s")
     return rows
+
+
+__getattr__ = moved(__name__, {"OneCycleSchedule": "dmzoo.callbacks"})  # the demo config's old class path
 
 
 if __name__ == "__main__":

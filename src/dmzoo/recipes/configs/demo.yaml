@@ -19,7 +19,7 @@ trainer:
   callbacks:
     - class_path: dmzoo.callbacks.BatchNormSchedule
       init_args: {finetune_epochs: 1}   # the whole run is the first epoch: batch norm trains throughout
-    - class_path: dmzoo.demo.OneCycleSchedule
+    - class_path: dmzoo.callbacks.OneCycleSchedule
       init_args: {max_lr: 1.0e-3}
 checkpoint:
   save_last: true
