@@ -22,7 +22,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from dmzoo import DepthCompletionSystem
-from dmzoo.distributed import GlobalBatch
+from dmzoo.distributed import GlobalBatch, SyncBatchNorm
 
 #: Model -> the loss it trains with here (its recipe's: DM-LRN's pixel mean, Van Gansbeke's official masked MSE).
 LOSSES = {"dm_lrn_b0": "pairwise_log_l1", "van_gansbeke2019": "gansbeke_mse"}
@@ -95,7 +95,8 @@ def fit_one_step(model: str, weights: Path, out: Path, devices: int = 1, num_nod
     system = build_system(model)
     system.load_state_dict(torch.load(weights))
     trainer = L.Trainer(accelerator="cpu", devices=devices, num_nodes=num_nodes, strategy=strategy, max_steps=1,
-                        precision="64-true", sync_batchnorm=True, callbacks=[GlobalBatch(), Record(out)], logger=False,
+                        precision="64-true", sync_batchnorm=True, plugins=[SyncBatchNorm()],
+                        callbacks=[GlobalBatch(), Record(out)], logger=False,
                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
                         default_root_dir=Path(out).parent)
     trainer.fit(system, FixedData())

@@ -14,7 +14,7 @@ from torch import nn
 from dmzoo import DepthCompletionSystem
 from dmzoo.callbacks import batch_norm_layers
 from dmzoo.distributed import (BatchSplitError, GlobalBatch, SyncBatchNorm, count_devices, global_batch_norm,
-                               split_global_batch)
+                               split_global_batch, with_sync_batchnorm)
 from dmzoo.losses.base import batch_mean, global_batch_mean, masked_mse
 from dmzoo.models import create_model
 
@@ -149,14 +149,41 @@ def test_batch_means_are_the_processes_means_only_inside_the_context(one_process
     assert batch_mean(torch.tensor(3.0), torch.tensor(0)) == 3.0  # no valid pixel: the sum, 0 in a loss
 
 
-def test_the_system_puts_dmzoos_sync_batchnorm_in_place_of_lightnings(tmp_path):
-    system = DepthCompletionSystem(model="lrn_b0")
+def test_dmzoo_fit_passes_dmzoos_sync_batchnorm_as_a_trainer_plugin(tmp_path):
+    from dmzoo.reproduce import run
+
     for sync in (True, False):
-        trainer = L.Trainer(accelerator="cpu", devices=2, strategy="ddp", sync_batchnorm=sync, logger=False,
-                            default_root_dir=tmp_path)
-        system.trainer = trainer
-        system.setup("fit")
-        assert isinstance(trainer.strategy._layer_sync, SyncBatchNorm) if sync else trainer.strategy._layer_sync is None
+        cli = run("sample", {"trainer.devices": 2, "trainer.strategy": "ddp", "trainer.sync_batchnorm": sync,
+                             "trainer.default_root_dir": str(tmp_path)}, fit=False)
+        layer_sync = cli.trainer.strategy._layer_sync  # where Lightning keeps the plugin it applies
+        assert isinstance(layer_sync, SyncBatchNorm) if sync else layer_sync is None
+
+
+def test_with_sync_batchnorm_adds_dmzoos_plugin_unless_one_is_named():
+    from lightning.pytorch.plugins import TorchSyncBatchNorm
+
+    from dmzoo.plugins import SafeCheckpointIO
+
+    io, own = SafeCheckpointIO(), TorchSyncBatchNorm()
+    io_and_sync = with_sync_batchnorm(io, True)
+    assert len(io_and_sync) == 2 and io_and_sync[0] is io and isinstance(io_and_sync[1], SyncBatchNorm)
+    assert with_sync_batchnorm([io], False) == [io] and with_sync_batchnorm(None, None) == []
+    assert with_sync_batchnorm([own], True) == [own]
+
+
+def test_the_system_refuses_lightnings_own_batch_norm_swap():
+    from lightning.pytorch.plugins import TorchSyncBatchNorm
+
+    system = DepthCompletionSystem(model="lrn_b0")
+    system.on_fit_start()  # plain batch norm
+    SyncBatchNorm().apply(system)
+    system.on_fit_start()  # dmzoo's keeps each layer's class
+    TorchSyncBatchNorm().apply(SyncBatchNorm().revert(system))  # Trainer(sync_batchnorm=True) without the plugin
+    with pytest.raises(ValueError, match=r"^batch norm was swapped for torch.nn.SyncBatchNorm \(layer 'model\.\S+'\), "
+                                         r"which runs on GPUs only and drops the activation of timm's BatchNormAct2d; "
+                                         r"pass Trainer\(sync_batchnorm=True, "
+                                         r"plugins=\[dmzoo.distributed.SyncBatchNorm\(\)\]\) instead$"):
+        system.on_fit_start()
 
 
 def test_dmzoo_fit_splits_the_configs_batch_with_its_global_batch_group():

@@ -132,8 +132,14 @@ def test_the_optimizer_is_fused_adam_with_plain_adams_updates():
         plain.step()
     for p, q in zip(params, copies):
         torch.testing.assert_close(p, q, rtol=1e-6, atol=1e-7)
-    assert not fused_adam_supported([torch.zeros(2, device="meta")])
-    assert not fused_adam_supported([torch.zeros(2, dtype=torch.int64)])
+
+
+def test_fused_adam_is_supported_where_torchs_fused_step_runs():
+    assert fused_adam_supported([torch.zeros(2), torch.zeros(3, dtype=torch.float64)])  # the CPU kernel
+    assert not fused_adam_supported([torch.zeros(2), torch.zeros(2, device="meta")])  # a device it lacks
+    assert not fused_adam_supported([torch.zeros(2, dtype=torch.int64)])  # not floating point
+    if torch.cuda.is_available():
+        assert fused_adam_supported([torch.zeros(2, device="cuda")])
 
 
 class GradientNorms(L.Callback):

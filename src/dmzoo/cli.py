@@ -69,7 +69,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.data.io import require_dir
 from dmzoo.data.registry import datamodule_class_paths
-from dmzoo.distributed import GlobalBatch
+from dmzoo.distributed import GlobalBatch, with_sync_batchnorm
 from dmzoo.models import list_models, pretrained_info
 from dmzoo.module import DepthCompletionSystem
 from dmzoo.plugins import SafeCheckpointIO
@@ -188,6 +188,7 @@ class DmzooCLI(LightningCLI):
         plugins = list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
         if not any(isinstance(plugin, CheckpointIO) for plugin in plugins):
             config["plugins"] = [*plugins, SafeCheckpointIO()]
+        config["plugins"] = with_sync_batchnorm(config.get("plugins"), config.get("sync_batchnorm"))
         return super()._instantiate_trainer(config, callbacks)
 
     def _parse_ckpt_path(self) -> None:

@@ -7,10 +7,10 @@ and every process averages its own loss. dmzoo keeps the authors' single-process
   ``global_batch`` group): the DataModule's ``batch_size`` is the global batch, split over
   devices x nodes, with gradient accumulation where ``max_per_device`` asks for it
   (:func:`split_global_batch`);
-- :class:`SyncBatchNorm` (a Lightning ``LayerSync`` plugin; ``trainer.sync_batchnorm: true``
-  selects it through :class:`~dmzoo.module.DepthCompletionSystem`): batch norm over the global
-  batch, on CPUs (gloo) as on GPUs, keeping each layer's class (timm's ``BatchNormAct2d``
-  keeps its activation);
+- :class:`SyncBatchNorm` (a Lightning ``LayerSync`` plugin, ``Trainer(plugins=[SyncBatchNorm()])``;
+  ``dmzoo fit`` and :func:`dmzoo.run` pass it for ``trainer.sync_batchnorm: true``, see
+  :func:`with_sync_batchnorm`): batch norm over the global batch, on CPUs (gloo) as on GPUs,
+  keeping each layer's class (timm's ``BatchNormAct2d`` keeps its activation);
 - :func:`dmzoo.losses.base.global_batch_mean`: the losses' means over the global batch.
 
 docs/cluster.md says how to launch on a cluster (SLURM, torchrun).
@@ -23,11 +23,13 @@ from typing import Any
 import lightning as L
 import torch
 import torch.distributed as dist
-from lightning.pytorch.plugins.layer_sync import TorchSyncBatchNorm
+from lightning.pytorch.plugins import LayerSync, TorchSyncBatchNorm
 from torch import nn
-from torch.nn.modules.batchnorm import _BatchNorm
 
-__all__ = ["BatchSplitError", "GlobalBatch", "SyncBatchNorm", "count_devices", "split_global_batch"]
+from dmzoo.callbacks import BATCH_NORMS
+
+__all__ = ["BatchSplitError", "GlobalBatch", "SyncBatchNorm", "count_devices", "split_global_batch",
+           "with_sync_batchnorm"]
 
 
 class BatchSplitError(ValueError):
@@ -139,7 +141,7 @@ class _SumOverProcesses(torch.autograd.Function):
         return total
 
 
-def global_batch_norm(layer: _BatchNorm, x: torch.Tensor) -> torch.Tensor:
+def global_batch_norm(layer: nn.Module, x: torch.Tensor) -> torch.Tensor:
     """``layer``'s training-mode batch norm of ``x`` with the statistics of every process's batch.
 
     The mean and the biased variance are those of the images of all processes together (each
@@ -200,7 +202,7 @@ _SYNCED_CLASSES: dict[type, type] = {}
 
 def _synced_class(plain: type) -> type:
     norm_act = _timm_norm_act()
-    known = plain.forward is _BatchNorm.forward or (
+    known = plain.forward is nn.BatchNorm2d.forward or (  # the forward torch's batch norms share
         norm_act is not None and issubclass(plain, norm_act) and plain.forward is norm_act.forward)
     if not known:
         raise ValueError(f"SyncBatchNorm cannot synchronise {plain.__module__}.{plain.__qualname__}: its forward is "
@@ -219,13 +221,14 @@ class SyncBatchNorm(TorchSyncBatchNorm):
     loses its activation). This one keeps every layer, its class, parameters and submodules, and
     only changes how a training forward on several processes computes its statistics
     (:func:`global_batch_norm`); :meth:`revert` restores the plain classes. One process, eval
-    mode and the weights are unchanged. :class:`~dmzoo.module.DepthCompletionSystem` puts it in
-    place of Lightning's when the Trainer has ``sync_batchnorm=True``.
+    mode and the weights are unchanged. Pass it as ``Trainer(plugins=[SyncBatchNorm()])`` (with
+    or without ``sync_batchnorm=True``); :class:`~dmzoo.module.DepthCompletionSystem` refuses
+    ``sync_batchnorm=True`` without it.
     """
 
     def apply(self, model: nn.Module) -> nn.Module:
         for module in model.modules():
-            if isinstance(module, _BatchNorm) and not isinstance(module, (_Synced, nn.SyncBatchNorm)):
+            if isinstance(module, BATCH_NORMS) and not isinstance(module, (_Synced, nn.SyncBatchNorm)):
                 module.__class__ = _synced_class(type(module))
         return model
 
@@ -234,3 +237,13 @@ class SyncBatchNorm(TorchSyncBatchNorm):
             if isinstance(module, _Synced):
                 module.__class__ = module._plain_class
         return model
+
+
+def with_sync_batchnorm(plugins: Any, sync_batchnorm: bool | None) -> list[Any]:
+    """Trainer ``plugins`` (None, one plugin or a list) as a list, with :class:`SyncBatchNorm` added
+    where ``sync_batchnorm`` is true and no ``LayerSync`` plugin is named: how a config's
+    ``trainer.sync_batchnorm: true`` reaches the Trainer."""
+    plugins = [] if plugins is None else list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
+    if sync_batchnorm and not any(isinstance(plugin, LayerSync) for plugin in plugins):
+        plugins.append(SyncBatchNorm())
+    return plugins

@@ -5,6 +5,7 @@ checkpoints and configs whose ``class_path`` is ``dmzoo.module.DepthCompletionMo
 """
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Iterable, Mapping
 from contextlib import nullcontext
@@ -13,7 +14,6 @@ from typing import Any, Literal
 
 import lightning as L
 import torch
-from lightning.pytorch.plugins.layer_sync import TorchSyncBatchNorm
 from lightning.pytorch.plugins.precision import MixedPrecision
 
 from dmzoo.checkpoint_io import read_lightning_checkpoint
@@ -98,14 +98,24 @@ def fused_adam_supported(parameters: Iterable[torch.Tensor]) -> bool:
     a device it supports (the CPU, CUDA, ...).
 
     The fused kernel updates each parameter in one pass instead of Adam's several elementwise
-    passes, with the same update to float rounding; it is the faster step on the CPU.
+    passes, with the same update to float rounding; it is the faster step on the CPU. Each
+    (device, dtype) of the parameters is asked once, by a fused step on a one-element tensor.
     """
-    try:  # a private torch helper: without it, the plain (unfused) Adam
-        from torch.utils._foreach_utils import _get_fused_kernels_supported_devices
-    except ImportError:
+    kinds = {(p.device, p.dtype) for p in parameters}
+    return all(dtype.is_floating_point and _fused_adam_steps(device, dtype) for device, dtype in kinds)
+
+
+@functools.lru_cache(maxsize=None)
+def _fused_adam_steps(device: torch.device, dtype: torch.dtype) -> bool:
+    """Whether ``torch.optim.Adam(fused=True)`` steps a tensor of ``device`` and ``dtype`` (torch
+    refuses unsupported ones with a RuntimeError at the step, not at construction)."""
+    probe = torch.zeros(1, device=device, dtype=dtype, requires_grad=True)
+    probe.grad = torch.zeros_like(probe)
+    try:
+        torch.optim.Adam([probe], fused=True).step()
+    except RuntimeError:
         return False
-    devices = _get_fused_kernels_supported_devices()
-    return all(p.is_floating_point() and p.device.type in devices for p in parameters)
+    return True
 
 
 def keep_kernel_choice(optimizer: torch.optim.Optimizer) -> None:
@@ -243,21 +253,35 @@ class DepthCompletionSystem(L.LightningModule):
         self._check_checkpoint_model(checkpoint, self.hparams.model)
 
     # ----------------------------------------------------------------------------- set-up
-    def setup(self, stage: str) -> None:
-        """Build the metrics; under ``Trainer(sync_batchnorm=True)``, synchronise batch norm with
-        :class:`dmzoo.distributed.SyncBatchNorm` instead of Lightning's ``torch.nn.SyncBatchNorm`` swap
-        (GPU-only, and it drops the activation of timm's ``BatchNormAct2d``)."""
-        strategy = self._trainer.strategy if self._trainer else None
-        if type(getattr(strategy, "_layer_sync", None)) is TorchSyncBatchNorm:  # the strategy applies it next
-            from dmzoo.distributed import SyncBatchNorm
+    def _attached_trainer(self) -> L.Trainer | None:
+        """The Trainer this system is attached to, or None (where Lightning's ``trainer`` raises)."""
+        try:
+            return self.trainer
+        except RuntimeError:
+            return None
 
-            strategy._layer_sync = SyncBatchNorm()
+    def setup(self, stage: str) -> None:
+        """Build the metrics (of the DataModule's ``metric_kind`` unless one was given)."""
         if self.metric_kind is None:
-            datamodule = getattr(self.trainer, "datamodule", None) if self._trainer else None
+            datamodule = getattr(self._attached_trainer(), "datamodule", None)
             self.metric_kind = getattr(datamodule, "metric_kind", "indoor")
         if self.val_metrics is None:
             self.val_metrics = build_metrics(self.metric_kind)
             self.test_metrics = build_metrics(self.metric_kind)
+
+    def on_fit_start(self) -> None:
+        """Refuse Lightning's own batch-norm swap, which ``Trainer(sync_batchnorm=True)`` alone makes.
+
+        It puts ``torch.nn.SyncBatchNorm`` in place of each layer: GPU-only, and it drops the
+        activation of timm's ``BatchNormAct2d``. :class:`dmzoo.distributed.SyncBatchNorm`, passed as
+        a Trainer plugin (``dmzoo fit`` and :func:`dmzoo.run` pass it for ``trainer.sync_batchnorm:
+        true``), keeps every layer.
+        """
+        swapped = [name for name, module in self.named_modules() if type(module) is torch.nn.SyncBatchNorm]
+        if swapped:
+            raise ValueError(f"batch norm was swapped for torch.nn.SyncBatchNorm (layer {swapped[0]!r}), which runs "
+                             "on GPUs only and drops the activation of timm's BatchNormAct2d; pass "
+                             "Trainer(sync_batchnorm=True, plugins=[dmzoo.distributed.SyncBatchNorm()]) instead")
 
     def fused_step_allowed(self) -> bool:
         """Whether the attached trainer lets the optimiser unscale gradients inside its fused step.
@@ -266,7 +290,7 @@ class DepthCompletionSystem(L.LightningModule):
         with such an optimiser: clipping must see unscaled gradients before the step. There the
         plain Adam runs, whose update is the fused one's to float rounding.
         """
-        trainer = self._trainer
+        trainer = self._attached_trainer()
         if trainer is None:
             return True
         clips = bool(trainer.gradient_clip_val)

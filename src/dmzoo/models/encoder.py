@@ -18,7 +18,7 @@ import timm
 import torch
 import torch.nn.functional as F
 from timm.layers import Conv2dSame
-from timm.models._manipulate import adapt_input_conv
+from timm.models import adapt_input_conv
 from torch import nn
 
 from dmzoo.checkpoint_io import read_checkpoint
