@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 import dmzoo
-from dmzoo.data.base import DepthDataModule, Discovery, FrameSource, RawSample
+from dmzoo.data.datamodule import DepthDataModule
 from dmzoo.data.emulation import build_emulator, list_emulators, register_emulator
 from dmzoo.data.registry import datamodule_class_paths, get_datamodule, list_datamodules, register_datamodule
+from dmzoo.data.sources import Discovery, FrameSource, RawSample
 
 SRC = Path(dmzoo.__file__).parent
 
@@ -35,6 +36,62 @@ def test_an_old_module_warns_and_reexports_the_new_one(old, new):
     target = importlib.import_module(new)
     assert shim.__all__ == target.__all__
     assert all(getattr(shim, name) is getattr(target, name) for name in target.__all__)
+
+
+@pytest.mark.parametrize("old, new", [
+    ("dmzoo.data.base.DepthDataModule", "dmzoo.data.datamodule.DepthDataModule"),
+    ("dmzoo.data.base.SubsetSource", "dmzoo.data.sources.SubsetSource"),
+    ("dmzoo.data.base.rgb_to_tensor", "dmzoo.data.dataset.rgb_to_tensor"),
+    ("dmzoo.data.layouts.base.SubsetSource", "dmzoo.data.layouts.base.CaptureSubset"),
+    ("dmzoo.demo.OneCycleSchedule", "dmzoo.callbacks.OneCycleSchedule"),
+    ("dmzoo.callbacks.colourise", "dmzoo.colour.colourise"),
+    ("dmzoo.checkpoint_io.write_atomically", "dmzoo.atomic.write_atomically"),
+])
+def test_a_moved_name_warns_and_is_the_object_at_its_new_path(old, new):
+    (old_module, old_name), (new_module, new_name) = (path.rsplit(".", 1) for path in (old, new))
+    with pytest.warns(DeprecationWarning, match=f"^{old} is deprecated; use {new}$"):
+        assert getattr(importlib.import_module(old_module), old_name) is \
+            getattr(importlib.import_module(new_module), new_name)
+
+
+def test_every_name_of_the_split_data_base_module_still_resolves():
+    base = importlib.import_module("dmzoo.data.base")
+    with pytest.warns(DeprecationWarning):
+        resolved = {name: getattr(base, name) for name in dir(base)}
+    assert len(resolved) == 24 and {"DepthDataModule", "PairedFileSource", "collate_batch"} <= set(resolved)
+    assert all(resolved[name] is getattr(importlib.import_module(module), name) for name, module in base._MOVES.items())
+    with pytest.raises(AttributeError, match="module 'dmzoo.data.base' has no attribute 'nope'"):
+        base.nope  # noqa: B018
+
+
+def test_a_saved_config_naming_an_old_class_path_still_loads(tmp_path):
+    """A config a past run saved (e.g. ``dmzoo fit --config demo`` before OneCycleSchedule moved)."""
+    import yaml
+
+    from dmzoo.callbacks import OneCycleSchedule
+    from dmzoo.recipes import config_path
+    from dmzoo.reproduce import run
+
+    config = yaml.safe_load(config_path("sample").read_text())
+    config["trainer"]["callbacks"].append({"class_path": "dmzoo.demo.OneCycleSchedule",
+                                           "init_args": {"max_lr": 0.002}})
+    saved = tmp_path / "config.yaml"
+    saved.write_text(yaml.safe_dump(config))
+    with pytest.warns(DeprecationWarning, match="dmzoo.demo.OneCycleSchedule is deprecated; use "
+                                                "dmzoo.callbacks.OneCycleSchedule"):
+        cli = run(saved, {"trainer.default_root_dir": str(tmp_path)}, fit=False)
+    (schedule,) = [c for c in cli.trainer.callbacks if isinstance(c, OneCycleSchedule)]
+    assert schedule.max_lr == 0.002
+    assert schedule.state_key == "OneCycleSchedule"  # the key its state has in the run's checkpoints
+
+
+def test_every_submodule_is_an_attribute_of_dmzoo():
+    names = {path.stem for path in SRC.glob("*.py")} - {"__init__"}
+    names |= {path.parent.name for path in SRC.glob("*/__init__.py")}
+    assert {"runtimes", "stream", "viewer", "demo", "colour"} <= names
+    assert names <= set(dir(dmzoo))
+    for name in sorted(names):  # what `import dmzoo; dmzoo.<name>` resolves, imported or not
+        assert dmzoo.__getattr__(name) is importlib.import_module(f"dmzoo.{name}"), name
 
 
 def test_one_datamodule_registry_names_every_dataset():

@@ -7,6 +7,7 @@ turns off its dependencies' telemetry unless the user chose (:mod:`dmzoo.privacy
 from __future__ import annotations
 
 import importlib
+import pkgutil
 from typing import Any
 
 from dmzoo import privacy
@@ -30,10 +31,9 @@ _LAZY = {
     "DepthCompletionModule": "dmzoo.module",  # deprecated: DepthCompletionSystem
     "run": "dmzoo.reproduce",
 }
-#: Subpackages reachable as attributes (``dmzoo.models``) without an import of their own.
-_SUBMODULES = ("baselines", "callbacks", "checkpoint_io", "cli", "convert", "data", "distributed", "export",
-               "inference", "losses", "metrics", "models", "module", "ops", "plugins",
-               "precision", "recipes", "reproduce")
+#: Every module and subpackage of dmzoo, reachable as an attribute (``dmzoo.runtimes``) without an
+#: import of its own (imported on first use).
+_SUBMODULES = tuple(sorted(module.name for module in pkgutil.iter_modules(__path__)))
 __all__ = sorted(set(_LAZY) - {"DepthCompletionModule"})
 
 
