@@ -28,7 +28,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.data.io import require_dir
 from dmzoo.data.registry import datamodule_class_paths
-from dmzoo.distributed import GlobalBatch
+from dmzoo.distributed import GlobalBatch, with_sync_batchnorm
 from dmzoo.models import list_models
 from dmzoo.module import DepthCompletionSystem
 from dmzoo.plugins import SafeCheckpointIO
@@ -131,12 +131,15 @@ class DmzooCLI(LightningCLI):
             require_dir(root, "data root", "pass the dataset folder with --data.init_args.root")
 
     def instantiate_trainer(self, **kwargs: Any) -> L.Trainer:
-        """The Trainer, with :class:`~dmzoo.plugins.SafeCheckpointIO` unless a config names a CheckpointIO."""
+        """The Trainer, with :class:`~dmzoo.plugins.SafeCheckpointIO` unless a config names a CheckpointIO, and
+        dmzoo's batch-norm sync plugin where ``trainer.sync_batchnorm`` is set."""
         settings = self.config_init[self.subcommand] if self.subcommand else self.config_init
-        plugins = kwargs.get("plugins", (settings.get("trainer") or {}).get("plugins")) or []
+        trainer = settings.get("trainer") or {}
+        plugins = kwargs.get("plugins", trainer.get("plugins")) or []
         plugins = list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
         if not any(isinstance(plugin, CheckpointIO) for plugin in plugins):
-            kwargs["plugins"] = [*plugins, SafeCheckpointIO()]
+            plugins.append(SafeCheckpointIO())
+        kwargs["plugins"] = with_sync_batchnorm(plugins, kwargs.get("sync_batchnorm", trainer.get("sync_batchnorm")))
         return super().instantiate_trainer(**kwargs)
 
     def _take_checkpoint_settings(self, parser: LightningArgumentParser) -> None:
