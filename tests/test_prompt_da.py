@@ -14,8 +14,8 @@ import dmzoo  # noqa: E402
 from dmzoo import DepthCompletionSystem  # noqa: E402
 from dmzoo.models.prompt_da import multiple_of_patch  # noqa: E402
 
-#: A PromptDA of 0.2 M parameters: DINOv2 of width 32 and 4 blocks; the sigmoid ("metric") head
-#: keeps a random network's output off ReLU's zero, so gradients flow from the first step.
+#: A PromptDA of 0.2 M parameters: DINOv2 of width 32 and 4 blocks, with the sigmoid ("metric") head;
+#: the released variants' ReLU ("relative") head is tested from random weights too.
 TINY = dict(backbone_config=dict(model_type="dinov2", hidden_size=32, num_hidden_layers=4, num_attention_heads=2,
                                  intermediate_size=64, image_size=518, patch_size=14, out_indices=[1, 2, 3, 4],
                                  apply_layernorm=True, reshape_hidden_states=False),
@@ -83,6 +83,34 @@ def test_constant_prompt_is_nudged_like_the_processor(tiny):
         assert torch.isfinite(tiny(torch.rand(1, 3, 28, 28), depth)).all()
 
 
+@pytest.mark.parametrize("head", ["relative", "metric"])
+def test_random_weights_vary_over_pixels_and_inputs_and_one_step_trains_encoder_and_head(rgbd, head):
+    # transformers' init alone gave a log depth of std 1e-6 (log(min_depth) everywhere, for the
+    # relative head) and zero gradients; each seed draws another network.
+    for seed in range(3):
+        torch.manual_seed(seed)
+        model = dmzoo.create_model("prompt_da_vits", config=dict(TINY, depth_estimation_type=head))
+        rgb, depth = rgbd(n=2, h=28, w=42, seed=seed, hole_fraction=0.3)
+        valid = depth > 0
+        target = depth.clamp_min(1e-3).log()
+        optimiser = torch.optim.SGD(model.parameters(), lr=1e-2)
+
+        def loss_and_output():
+            log_depth = model(rgb, depth)
+            return (log_depth - target).abs()[valid].mean(), log_depth
+
+        loss, log_depth = loss_and_output()
+        assert bool((log_depth.exp() > 2e-3).all())  # above the min_depth clamp, where gradients vanish
+        assert float(log_depth.std(dim=(1, 2, 3)).min()) > 3e-4  # across the pixels of each image
+        assert float((log_depth[0] - log_depth[1]).abs().mean()) > 3e-4  # across inputs
+        loss.backward()
+        for part in (model.net.head, model.net.neck, model.net.backbone.embeddings, model.net.backbone.encoder):
+            assert sum(float(p.grad.abs().sum()) for p in part.parameters() if p.grad is not None) > 0, (seed, part)
+        optimiser.step()
+        with torch.no_grad():
+            assert float(loss_and_output()[0]) < float(loss)
+
+
 class GradientNorms(L.Callback):
     def __init__(self):
         self.norms = []
@@ -139,8 +167,8 @@ def test_offline_hub_error_names_the_hub_id_and_the_local_way(monkeypatch):
 
 @pytest.fixture(scope="module")
 def varied():
-    """The tiny PromptDA with a re-drawn head: its output varies over the image (the default init is
-    flat to 1e-6 m), so an export that changed the grid or the resizes would show."""
+    """The tiny PromptDA with a re-drawn head: its output varies over the image by metres (the
+    default init's by centimetres), so an export that changed the grid or the resizes would show."""
     torch.manual_seed(0)
     model = dmzoo.create_model("prompt_da_vits", config=TINY).eval()
     with torch.no_grad():

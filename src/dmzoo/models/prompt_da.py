@@ -19,6 +19,16 @@ exports, what transformers' image processor and post-processing do around it:
 PromptDA was trained with a dense low-resolution LiDAR prompt; holes (0) in the prompt enter
 its normalisation as 0 m.
 
+Random weights (``pretrained=False``): transformers' generic ``PreTrainedModel._init_weights``
+draws every convolution's weights from N(0, 0.02), its initialiser for transformer layers, and
+zeroes the biases. Each convolution of the DPT decoder then scales its input by about
+0.02 * sqrt(fan-in), below 1 for its widths, so the head starts at about 1e-5 (ViT-S) of the
+prompt's range, and the ``relative`` head's final ReLU zeroes what is negative of it: the
+prediction is the prompt's minimum, 0 m wherever the prompt has a hole, which the ``min_depth``
+clamp turns into a constant with zero gradient. So :func:`init_decoder` gives the decoder (neck
+and head) PyTorch's default convolution init, scaled to each layer's fan-in, and starts the head
+at the middle of the prompt's range; the DINOv2 encoder keeps transformers' init, DINOv2's own.
+
 Export (ONNX, TorchScript) works at one fixed input size, the export's example size (batch 1),
 which :mod:`dmzoo.export` picks by itself. The grid is the image processor's Python ``round`` of
 the input's size. On symbolic sizes that ``round`` does not convert to ONNX (torch 2.14,
@@ -44,7 +54,7 @@ from torch.nn import functional as F
 from dmzoo.models.hub import ForeignDepthNet, HubTag, register_hub_tag
 from dmzoo.models.registry import register_model
 
-__all__ = ["PATCH_SIZE", "PromptDA", "architecture_config"]
+__all__ = ["PATCH_SIZE", "PromptDA", "architecture_config", "init_decoder"]
 
 #: DINOv2's patch, pixels: the network's input sides are multiples of it.
 PATCH_SIZE = 14
@@ -76,6 +86,21 @@ def architecture_config(variant: str) -> dict[str, Any]:
     return dict(backbone_config=backbone, patch_size=PATCH_SIZE, reassemble_hidden_size=spec["hidden_size"],
                 neck_hidden_sizes=spec["neck_hidden_sizes"], fusion_hidden_size=spec["fusion_hidden_size"],
                 head_hidden_size=32, depth_estimation_type="relative")
+
+
+def init_decoder(net: nn.Module) -> None:
+    """Re-initialise a random PromptDA's decoder so that it trains (see the module doc).
+
+    Every convolution of the neck and the head gets PyTorch's default init (``reset_parameters``),
+    and the head's last convolution the bias that puts its output at 0.5, the middle of the
+    normalised prompt's range: 0.5 before the ``relative`` head's ReLU, 0 before the ``metric``
+    head's sigmoid.
+    """
+    for module in (*net.neck.modules(), *net.head.modules()):
+        if isinstance(module, (nn.Conv2d, nn.ConvTranspose2d)):
+            module.reset_parameters()
+    with torch.no_grad():
+        net.head.conv3.bias.fill_(0.5 if isinstance(net.head.activation2, nn.ReLU) else 0.0)
 
 
 def multiple_of_patch(value: float) -> int:
@@ -134,8 +159,11 @@ class PromptDA(ForeignDepthNet):
             self._check_config(transformers.PromptDepthAnythingConfig(**expected))
         else:
             architecture = transformers.PromptDepthAnythingConfig(**expected)
-            self.net = transformers.PromptDepthAnythingForDepthEstimation(architecture) if not source else \
-                self._load_file(transformers, architecture, Path(source))
+            if source:
+                self.net = self._load_file(transformers, architecture, Path(source))
+            else:
+                self.net = transformers.PromptDepthAnythingForDepthEstimation(architecture)
+                init_decoder(self.net)
 
     def _from_pretrained(self, transformers, source: str) -> nn.Module:
         """``from_pretrained`` of a hub id or folder; an unreachable hub names the offline way."""
