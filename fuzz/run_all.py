@@ -48,8 +48,8 @@ RSS_LIMIT_MB = 4096
 CI_SEED = 24
 """libFuzzer's ``-seed`` in --ci runs."""
 CI_RUNS = {"azure_mkv": 4000, "camera_json": 55000, "checkpoint": 16000, "depth_npy": 19000, "depth_png": 12000,
-           "depth_tiff": 19000, "intrinsics": 44000, "nyuv2_mat": 8000, "pincam": 47000, "realsense_bag": 12000,
-           "rosbag": 1500, "rosbag_mcap": 1000, "sens": 19000, "tum_list": 46000}
+           "depth_tiff": 19000, "folder": 9000, "intrinsics": 44000, "nyuv2_mat": 8000, "pincam": 47000,
+           "realsense_bag": 12000, "rosbag": 1500, "rosbag_mcap": 1000, "sens": 19000, "tum_list": 46000}
 """Executions per target in --ci runs: about 20 s of fuzzing each on an idle core, after about 20 s
 of imports (measured as CPU time, the 'cpu s' column, on a loaded 2-core machine)."""
 CI_INPUT_SECONDS = 10

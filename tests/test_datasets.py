@@ -486,12 +486,16 @@ def test_folder_without_gt_trains_on_sensor_depth_as_target(tmp_path):
 
 
 def test_folder_with_gt_uses_sensor_mode_and_resizes(tmp_path):
-    F.write_rgbd_folder(tmp_path, 5, with_gt=True, rgb_suffix=".png")
+    files = F.write_rgbd_folder(tmp_path, 5, with_gt=True, rgb_suffix=".png")
     dm = RGBDFolderDataModule(tmp_path, image_size=(24, 32), augment=False)
     assert dm.input_mode == "sensor"
     item = dm.build_dataset("val")[0]
-    assert item["depth"].shape == (1, 24, 32) and item["rgb"].shape == (3, 24, 32)
-    assert item["depth"][0, 0, 0].item() == 1.5 and item["gt"][0, 0, 0].item() == 2.5
+    assert item["name"] == "frame_0004" and item["rgb"].shape == (3, 24, 32)
+    # Depth and ground truth are sampled alike, at the centre of each 2 x 2 block (as every capture layout).
+    centres = np.ix_(2 * np.arange(24) + 1, 2 * np.arange(32) + 1)
+    for key in ("depth", "gt"):
+        expected = (stored(files["frame_0004"][key]) / 1000).astype(np.float32)
+        np.testing.assert_array_equal(item[key][0].numpy(), expected[centres])
 
 
 def test_folder_split_files_and_missing_depth(tmp_path):

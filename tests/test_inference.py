@@ -77,9 +77,10 @@ def test_predict_folder_writes_documented_files_and_lists_missing_pairs(tmp_path
     np.save(root / "depth" / "orphan.npy", np.ones((40, 56), np.float32))  # no colour
     camera = Intrinsics(fx=50.0, fy=52.0, cx=27.5, cy=19.5)
     report = predict_folder(module, root, tmp_path / "out", intrinsics=(50.0, 52.0, 27.5, 19.5))
-    assert report.written == ["a", "seq/b"] and not report.failed
-    assert len(report.missing) == 2
-    assert "lonely.png: no depth map" in report.missing[0] and "orphan.npy: no colour image" in report.missing[1]
+    assert report.written == ["a", "seq/b"] and not report.failed and not report.without_ply
+    assert report.missing == [
+        f"{root / 'rgb' / 'lonely.png'}: colour image has no depth map {root / 'depth' / 'lonely'}.(png|tif|tiff|npy)",
+        f"{root / 'depth' / 'orphan.npy'}: depth map has no colour image {root / 'rgb' / 'orphan'}.(jpg|jpeg|png)"]
     for stem, (rgb, depth) in frames.items():
         expected = complete(rgb, depth, module)
         png = np.asarray(Image.open(tmp_path / "out" / f"{stem}_depth.png"))
@@ -106,3 +107,17 @@ def test_intrinsics_from_matrix_and_bad_values():
         Intrinsics(0.0, 1.0, 0.0, 0.0)
     with pytest.raises(ValueError, match=r"\(fx, fy, cx, cy\) or a 3x3"):
         Intrinsics.from_any([1.0, 2.0])
+
+
+def test_predict_checks_each_frame_once(tmp_path, module, monkeypatch):
+    import dmzoo.inference as inference
+    from fixtures import datasets
+
+    datasets.write_rgbd_folder(tmp_path / "frames", count=2)
+    checked = []
+    plausible = inference.check_depth_plausible
+    monkeypatch.setattr(inference, "check_depth_plausible",
+                        lambda depth, source, depth_range: checked.append(source) or plausible(depth, source, depth_range))
+    report = predict_folder(module, tmp_path / "frames", tmp_path / "out")
+    # The reader checked the files; the depth's units once per frame, and not again on the way to the network.
+    assert report.written == ["frame_0000", "frame_0001"] and checked == ["frame_0000", "frame_0001"]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import io
+import re
 
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ def write(layout: str, tmp_path, **kwargs) -> F.Capture:
 @pytest.mark.parametrize("layout", sorted(F.WRITERS))
 def test_each_layout_reads_probe_metres_intrinsics_and_pairs(tmp_path, layout):
     capture = write(layout, tmp_path)
-    source = open_capture(layout, capture.root, confidence_threshold=0)
+    source = open_capture(layout, capture.root, confidence_threshold=0, **capture.options)
     assert [source.name(i) for i in range(len(source))] == capture.names
     assert source.problems == []
     for i in range(len(source)):
@@ -242,3 +243,127 @@ def test_predict_takes_every_frame_while_validation_keeps_the_hold_out(tmp_path,
     predicted = trainer.predict(DepthCompletionSystem(model="lrn_b0"), datamodule=dm)
     assert [name for batch in predicted for name in batch["name"]] == names
     assert all(batch["depth"].shape[-2:] == (48, 64) for batch in predicted)
+
+
+# ------------------------------------------------------------------------------ folder layout
+def _folder_frames(root):
+    """rgb/a.png + depth/a.png (mm); rgb/seq/b.png at twice the depth's resolution + depth/seq/b.npy
+    (metres); rgb/seq/c.png + depth/seq/c.tif (float metres). Returns the stored colour and depth."""
+    import cv2
+
+    from fixtures import datasets
+
+    rng = np.random.default_rng(0)
+    colour = {stem: rng.integers(0, 256, (12, 16, 3), dtype=np.uint8) for stem in ("a", "seq/b", "seq/c")}
+    stored = {"a": datasets.depth_units(12, 16, 400, 5000), "seq/b": rng.uniform(0.5, 4.0, (12, 16)).astype(np.float32),
+              "seq/c": rng.uniform(0.5, 4.0, (12, 16)).astype(np.float32)}
+    stored["seq/b"][3, 4] = 0.0
+    datasets.write_png_rgb(root / "rgb" / "a.png", colour["a"])
+    datasets.write_png_rgb(root / "rgb" / "seq" / "b.png", colour["seq/b"].repeat(2, axis=0).repeat(2, axis=1))
+    datasets.write_png_rgb(root / "rgb" / "seq" / "c.png", colour["seq/c"])
+    datasets.write_png16(root / "depth" / "a.png", stored["a"])
+    (root / "depth" / "seq").mkdir()
+    np.save(root / "depth" / "seq" / "b.npy", stored["seq/b"])
+    cv2.imwrite(str(root / "depth" / "seq" / "c.tif"), stored["seq/c"])
+    return colour, stored
+
+
+def test_folder_layout_reads_the_stored_values_of_every_file_type_and_sub_folder(tmp_path):
+    colour, stored = _folder_frames(tmp_path)
+    source = open_capture("folder", tmp_path, intrinsics=(20.0, 21.0, 7.5, 5.5))
+    assert [source.name(i) for i in range(len(source))] == ["a", "seq/b", "seq/c"] and source.problems == []
+    metres = {"a": stored["a"].astype(np.float32) / np.float32(1000), "seq/b": stored["seq/b"],
+              "seq/c": stored["seq/c"]}  # integer files in millimetres, float files in metres
+    for i, stem in enumerate(["a", "seq/b", "seq/c"]):
+        frame = source.read(i)
+        np.testing.assert_array_equal(frame.depth, metres[stem])
+        # b's colour is 24 x 32, each pixel repeated 2 x 2: area averaging onto the depth grid restores it
+        np.testing.assert_array_equal(frame.rgb, colour[stem])
+        np.testing.assert_array_equal(frame.intrinsics, [[20.0, 0, 7.5], [0, 21.0, 5.5], [0, 0, 1]])
+        assert frame.key == str(tmp_path / "rgb" / f"{stem}.png") and frame.confidence is None
+    scaled = open_capture("folder", tmp_path, depth_scale=500)  # units per metre, for float files too
+    np.testing.assert_array_equal(scaled.read(0).depth, stored["a"].astype(np.float32) / np.float32(500))
+    np.testing.assert_array_equal(scaled.read(1).depth, stored["seq/b"] / np.float32(500))
+    assert scaled.read(0).intrinsics is None
+    on_colour = open_capture("folder", tmp_path, grid="rgb").read(1)  # depth onto the 24 x 32 colour grid
+    np.testing.assert_array_equal(on_colour.depth, stored["seq/b"].repeat(2, axis=0).repeat(2, axis=1))
+    exact = open_capture("folder", tmp_path, exact_sizes=True)
+    with pytest.raises(DataError, match=re.escape(
+            f"{tmp_path / 'depth' / 'seq' / 'b.npy'}: depth is 12x16 but its colour image "
+            f"{tmp_path / 'rgb' / 'seq' / 'b.png'} is 24x32; they must have the same size")):
+        exact.read(1)
+
+
+def test_folder_layout_lists_unpaired_and_doubled_files_and_reads_the_others(tmp_path):
+    from fixtures import datasets
+
+    _folder_frames(tmp_path)
+    datasets.write_png_rgb(tmp_path / "rgb" / "lonely.jpg", np.zeros((12, 16, 3), np.uint8))
+    datasets.write_png16(tmp_path / "depth" / "orphan.png", np.ones((12, 16), np.uint16))
+    datasets.write_png16(tmp_path / "depth" / "a.tif", np.ones((12, 16), np.uint16))
+    (tmp_path / "depth" / "notes.txt").write_text("not a depth map")
+    source = open_capture("folder", tmp_path)
+    assert [source.name(i) for i in range(len(source))] == ["a", "seq/b", "seq/c"]
+    depth, rgb = tmp_path / "depth", tmp_path / "rgb"
+    assert [str(problem) for problem in source.problems] == [
+        f"{depth / 'a.tif'}: same stem as {depth / 'a.png'}; keep one file per frame",
+        f"{rgb / 'lonely.jpg'}: colour image has no depth map {depth / 'lonely'}.(png|tif|tiff|npy)",
+        f"{depth / 'orphan.png'}: depth map has no colour image {rgb / 'orphan'}.(jpg|jpeg|png)"]
+    listed = open_capture("folder", tmp_path, stems=["seq/c", "gone", "a", "seq/b"], stride=2)
+    assert [listed.name(i) for i in range(len(listed))] == ["seq/c", "seq/b"]  # the list's order, every 2nd frame
+    assert [str(problem) for problem in listed.problems] == [
+        f"{depth / 'a.tif'}: same stem as {depth / 'a.png'}; keep one file per frame",
+        f"{rgb / 'gone'}: listed stem has no colour image .(jpg|jpeg|png)"]
+
+
+def test_folder_layout_ground_truth_is_read_on_the_frames_grid_and_checked_against_the_depth(tmp_path):
+    from fixtures import datasets
+
+    _, stored = _folder_frames(tmp_path)
+    gt = datasets.depth_units(12, 16, 400, 5000, seed=1)
+    datasets.write_png16(tmp_path / "gt" / "a.png", gt)
+    (tmp_path / "gt" / "seq").mkdir()
+    np.save(tmp_path / "gt" / "seq" / "b.npy", np.ones((12, 16), np.float32))
+    source = open_capture("folder", tmp_path, with_gt=True, gt_scale=2000, image_size=(6, 8))
+    assert source.has_gt and [source.name(i) for i in range(len(source))] == ["a", "seq/b"]
+    assert [str(problem) for problem in source.problems] == [
+        f"{tmp_path / 'rgb' / 'seq' / 'c.png'}: colour image has no ground truth {tmp_path / 'gt' / 'seq' / 'c'}"
+        ".(png|tif|tiff|npy)"]
+    sample = source.load(0)
+    centres = np.ix_(2 * np.arange(6) + 1, 2 * np.arange(8) + 1)  # 12 x 16 -> 6 x 8, centre-nearest
+    np.testing.assert_array_equal(sample.gt, (gt.astype(np.float32) / np.float32(2000))[centres])
+    np.testing.assert_array_equal(sample.sensor, (stored["a"].astype(np.float32) / np.float32(1000))[centres])
+    np.save(tmp_path / "gt" / "seq" / "b.npy", np.ones((12, 12), np.float32))
+    with pytest.raises(DataError, match=re.escape(f"{tmp_path / 'gt' / 'seq' / 'b.npy'}: depth is 12x12 but its "
+                                                  f"colour image {tmp_path / 'depth' / 'seq' / 'b.npy'} is 12x16")):
+        source.load(1)
+    assert open_capture("folder", tmp_path).load(0).gt is None  # ground truth only when asked for
+
+
+def test_folder_layout_errors_name_the_folder_or_option_and_the_fix(tmp_path):
+    from dmzoo.inference import predict_capture
+    from dmzoo.module import DepthCompletionSystem
+
+    with pytest.raises(DataError, match=re.escape(f"{tmp_path / 'absent'}: RGB-D folder does not exist; pass the "
+                                                  "folder holding rgb/ and depth/")):
+        open_capture("folder", tmp_path / "absent")
+    (tmp_path / "rgb").mkdir()
+    with pytest.raises(DataError, match=re.escape(f"{tmp_path / 'depth'}: depth folder does not exist; put the depth "
+                                                  "maps in <root>/depth/, each with its colour image's stem")):
+        len(open_capture("folder", tmp_path))
+    (tmp_path / "depth").mkdir()
+    with pytest.raises(DataError, match=re.escape(f"{tmp_path / 'gt'}: ground-truth folder does not exist")):
+        len(open_capture("folder", tmp_path, with_gt=True))
+    with pytest.raises(ValueError, match=re.escape("depth_scale and gt_scale must be positive (stored units per "
+                                                   "metre), got -1, None")):
+        open_capture("folder", tmp_path, depth_scale=-1)
+    with pytest.raises(ValueError, match=re.escape("intrinsics must be (fx, fy, cx, cy), a 3x3 matrix or a file, "
+                                                   "got shape (2,)")):
+        open_capture("folder", tmp_path, intrinsics=(1.0, 2.0))
+    with pytest.raises(DataError, match="intrinsics: the matrix given has focal lengths fx=0, fy=1"):
+        open_capture("folder", tmp_path, intrinsics=(0.0, 1.0, 0.0, 0.0))
+    (tmp_path / "calib.txt").write_text("525 526 319.5 239.5\n")
+    np.testing.assert_array_equal(open_capture("folder", tmp_path, intrinsics=tmp_path / "calib.txt").K,
+                                  [[525, 0, 319.5], [0, 526, 239.5], [0, 0, 1]])
+    with pytest.raises(DataError, match=re.escape(f"{tmp_path}: no frames to predict in this folder capture")):
+        predict_capture(DepthCompletionSystem(model="lrn_b0"), open_capture("folder", tmp_path), tmp_path / "out")

@@ -2,6 +2,7 @@
 import errno
 import logging
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -14,8 +15,8 @@ import dmzoo
 from dmzoo import DepthCompletionSystem
 from dmzoo.cli import main
 from dmzoo.inference import complete
-from dmzoo.runtimes import (AUTO_ORDER, GRAPH_REVISION, CompletionSession, cached_onnx, file_sha256,
-                            _same_outputs, installed_runtimes, ordinary_graph, quantize_int8, resolve_runtime,
+from dmzoo.runtimes import (AUTO_ORDER, GRAPH_REVISION, CompletionSession, _calibration_frames, cached_onnx,
+                            file_sha256, _same_outputs, installed_runtimes, ordinary_graph, quantize_int8, resolve_runtime,
                             runtime_version)
 
 EXPORTED = [name for name in ("onnxruntime", "openvino") if name in installed_runtimes()]
@@ -324,8 +325,27 @@ def test_int8_quantisation_calibrates_on_the_frames_given(sessions, checkpoint, 
     relative = np.abs(quantized - exact) / exact
     assert 0 < np.median(relative) < 0.05  # another function, close to the fp32 one
     (tmp_path / "colour_only" / "rgb").mkdir(parents=True)
-    with pytest.raises(ValueError, match="calibration depth folder does not exist; put sensor depth maps in depth/"):
+    with pytest.raises(ValueError, match=re.escape(f"{tmp_path / 'colour_only' / 'depth'}: depth folder does not "
+                                                   "exist; put the depth maps in <root>/depth/")):
         quantize_int8(fp32, tmp_path / "bad.onnx", tmp_path / "colour_only")
+    (tmp_path / "colour_only" / "depth").mkdir()
+    with pytest.raises(ValueError, match=re.escape(f"{tmp_path / 'colour_only'}: no calibration frames (no stem has "
+                                                   "both rgb/<stem>.jpg|png and depth/<stem>.png|tif|npy)")):
+        quantize_int8(fp32, tmp_path / "bad.onnx", tmp_path / "colour_only")
+
+
+def test_int8_calibration_frames_are_the_folder_layouts_first_frames_as_network_inputs(tmp_path):
+    from fixtures import datasets
+    from PIL import Image
+
+    files = datasets.write_rgbd_folder(tmp_path, 3)
+    frames = list(_calibration_frames(tmp_path, 1000.0, 2))
+    assert len(frames) == 2
+    for frame, stem in zip(frames, ["frame_0000", "frame_0001"]):
+        rgb = np.asarray(Image.open(files[stem]["rgb"]).convert("RGB"))
+        np.testing.assert_array_equal(frame["rgb"], (rgb.transpose(2, 0, 1)[None] / np.float32(255)))
+        depth = np.asarray(Image.open(files[stem]["depth"])).astype(np.float32) / np.float32(1000)
+        np.testing.assert_array_equal(frame["depth"], depth[None, None])
 
 
 def test_auto_runs_the_fastest_installed_runtime_for_a_checkpoint_on_the_cpu(monkeypatch):

@@ -486,7 +486,7 @@ def predict_folder_main(argv: Sequence[str]) -> int:
                         help="output 16-bit PNG units per metre (1000 = millimetres)")
     parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                         help="pinhole intrinsics of the depth grid in pixels; writes PLY point clouds")
-    parser.add_argument("--layout", choices=("folder", *LAYOUTS), default="folder",
+    parser.add_argument("--layout", choices=tuple(LAYOUTS), default="folder",
                         help="the input's capture layout (see dmzoo.data.layouts); its own intrinsics "
                              "write the PLY files; --depth-scale is for 'folder' only")
     parser.add_argument("--stride", type=int, default=1, help="capture layouts: every k-th frame")

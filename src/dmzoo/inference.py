@@ -35,6 +35,7 @@ from dmzoo.checkpoint_io import write_atomically
 from dmzoo.data.base import rgb_to_tensor
 from dmzoo.data.io import PLAUSIBLE_DEPTH_M, UINT16_INVALID, DataError, check_depth_plausible
 from dmzoo.data.layouts import CaptureSource
+from dmzoo.data.layouts.folder import FolderSource
 from dmzoo.models import PRETRAINED, list_models
 from dmzoo.models.base import DepthCompletionNet
 from dmzoo.module import DepthCompletionSystem
@@ -310,7 +311,8 @@ FrameCallback = Callable[[CompletedFrame], None]
 
 @dataclass
 class FolderPrediction:
-    """What :func:`predict_folder` did: frames written, pairs missing, frames that failed to read."""
+    """What :func:`predict_capture` (or :func:`predict_folder`) did: frames written, pairs missing,
+    frames that failed to read."""
 
     written: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
@@ -329,15 +331,17 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
                    runtime: Runtime | None = None, on_frame: FrameCallback | None = None) -> FolderPrediction:
     """Complete every frame of ``input_dir/rgb`` + ``input_dir/depth`` and write the files of the module doc.
 
-    The layout is that of :class:`~dmzoo.data.folder.RGBDFolderDataModule` (stems matched across
-    ``rgb/*.jpg|png`` and ``depth/*.png|tif|npy``, sub-folders allowed). A colour image without
-    depth, or depth without colour, is listed in the result's ``missing`` and skipped; the other
-    frames are still processed. Colour of another resolution than the depth (same aspect ratio)
-    is resized onto the depth grid.
+    :func:`predict_capture` over the ``folder`` layout
+    (:class:`~dmzoo.data.layouts.folder.FolderSource`, that of
+    :class:`~dmzoo.data.folder.RGBDFolderDataModule`: stems matched across ``rgb/*.jpg|png`` and
+    ``depth/*.png|tif|npy``, sub-folders allowed). A colour image without depth, or depth without
+    colour, is listed in the result's ``missing`` and skipped; the other frames are still
+    processed. Colour of another resolution than the depth (same aspect ratio) is resized onto
+    the depth grid.
 
     A frame whose depth has no reading or implausible units (see ``depth_range``) is listed in
-    ``failed``. An empty folder, a non-finite prediction and a file that cannot be written raise
-    ``ValueError`` naming the frame or file.
+    ``failed``. A folder without a pair, a non-finite prediction and a file that cannot be
+    written raise ``ValueError`` naming the frame or file.
 
     Args:
         depth_scale: stored input depth units per metre (1000 for millimetre PNGs, 1 for metres);
@@ -348,55 +352,19 @@ def predict_folder(model_or_checkpoint: ModelOrCheckpoint, input_dir: str | os.P
         depth_range, runtime: as in :func:`complete`.
         on_frame: called with each :class:`CompletedFrame` once its files are written (no time).
     """
-    from dmzoo.data.folder import DEPTH_SUFFIXES, RGB_SUFFIXES, index_folder
-    from dmzoo.data.io import check_sizes, read_depth_array, read_rgb, require_dir, resize_rgb
-
-    root = require_dir(input_dir, "predict input folder", "pass the folder holding rgb/ and depth/")
-    rgb_dir = require_dir(root / "rgb", "colour folder", "put the colour images in <input>/rgb/")
-    depth_dir = require_dir(root / "depth", "depth folder", "put the sensor depth maps in <input>/depth/")
-    if not png_scale > 0 or (depth_scale is not None and not depth_scale > 0):
-        raise ValueError(f"depth_scale and png_scale must be positive (units per metre), got "
-                         f"{depth_scale}, {png_scale}")
-    camera = Intrinsics.from_any(intrinsics) if intrinsics is not None else None
-    session = CompletionSession(model_or_checkpoint, runtime, align_median, device)
-    out = Path(output_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ValueError(f"{out}: cannot create the output folder ({error.strerror or error})") from error
-    rgb_files, rgb_problems = index_folder(rgb_dir, RGB_SUFFIXES)
-    depth_files, depth_problems = index_folder(depth_dir, DEPTH_SUFFIXES)
-    report = FolderPrediction(failed=[str(p) for p in rgb_problems + depth_problems])
-    for stem in sorted(set(rgb_files) - set(depth_files)):
-        report.missing.append(f"{rgb_files[stem]}: no depth map {depth_dir / stem}.(png|tif|tiff|npy)")
-    for stem in sorted(set(depth_files) - set(rgb_files)):
-        report.missing.append(f"{depth_files[stem]}: no colour image {rgb_dir / stem}.(jpg|jpeg|png)")
-    if not rgb_files and not depth_files:
-        raise DataError(f"{root}: no frames to predict: {rgb_dir} and {depth_dir} hold no "
-                        f"{'/'.join(RGB_SUFFIXES)} and {'/'.join(DEPTH_SUFFIXES)} files")
-    for stem in sorted(set(rgb_files) & set(depth_files)):
-        try:
-            rgb = read_rgb(rgb_files[stem])
-            sensor = read_depth_array(depth_files[stem], depth_scale)
-            check_sizes(rgb_files[stem], rgb.shape, depth_files[stem], sensor.shape, exact=False)
-            check_depth_plausible(sensor, depth_files[stem], depth_range)
-        except DataError as error:
-            report.failed.append(f"{stem}: {error}")
-            continue
-        rgb = resize_rgb(rgb, sensor.shape)
-        depth = _complete_and_write(session, rgb, sensor, stem, out, png_scale, cmap, camera,
-                                    f"frame {stem} ({depth_files[stem]})")
-        if on_frame is not None:
-            on_frame(CompletedFrame(stem, len(report.written), rgb, sensor, depth, camera))
-        report.written.append(stem)
-    return report
+    return predict_capture(model_or_checkpoint, FolderSource(input_dir, depth_scale=depth_scale), output_dir,
+                           png_scale=png_scale, intrinsics=intrinsics, device=device, align_median=align_median,
+                           cmap=cmap, depth_range=depth_range, runtime=runtime, on_frame=on_frame)
 
 
 def _complete_and_write(session: CompletionSession, rgb: np.ndarray, sensor: np.ndarray, name: str,
                         out: Path, png_scale: float, cmap: str, camera: Intrinsics | None, what: str) -> np.ndarray:
-    """Complete one frame and write its depth PNG, colour PNG and (with ``camera``) PLY; returns the depth."""
+    """Complete one frame and write its depth PNG, colour PNG and (with ``camera``) PLY; returns the depth.
+
+    The frame is a capture layout's, checked as it was read: it goes to the network as it is.
+    """
     try:
-        depth = session.complete(rgb, sensor, depth_range=None)
+        depth = _checked_prediction(session(rgb_to_tensor(rgb)[None], sensor[None, None])[0, 0])
     except ValueError as error:
         raise ValueError(f"{what}: {error}") from error
     target = out / name
@@ -422,14 +390,16 @@ def predict_capture(model_or_checkpoint: ModelOrCheckpoint, source: CaptureSourc
     The PLY files use ``intrinsics`` when given, else the layout's own for each frame. Frames
     the layout could not pair are listed in ``missing``; frames that fail to read, or whose depth
     has no reading or implausible units (``depth_range``, as in :func:`complete`), in ``failed``.
-    An empty capture, a non-finite prediction and a file that cannot be written raise
-    ``ValueError`` naming the frame or file. ``on_frame`` is called with each
+    Each frame is checked once: the layout checks its files as it reads them, this its depth's
+    units. A capture without frames, a non-finite prediction and a file that cannot be written
+    raise ``ValueError`` naming the frame or file. ``on_frame`` is called with each
     :class:`CompletedFrame` (with the layout's frame time) once its files are written.
     """
     if not png_scale > 0:
         raise ValueError(f"png_scale must be positive (stored units per metre), got {png_scale}")
     if len(source) == 0:
-        raise DataError(f"{source.root}: no frames to predict in this {source.layout} capture")
+        found = f"; {len(source.problems)} problem(s), the first: {source.problems[0]}" if source.problems else ""
+        raise DataError(f"{source.root}: no frames to predict in this {source.layout} capture{found}")
     camera = Intrinsics.from_any(intrinsics) if intrinsics is not None else None
     session = CompletionSession(model_or_checkpoint, runtime, align_median, device)
     out = Path(output_dir)

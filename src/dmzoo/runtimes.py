@@ -550,24 +550,19 @@ def session_for(model_or_checkpoint: Any, runtime: Runtime | None, align_median:
 
 # ------------------------------------------------------------------------------------- int8
 def _calibration_frames(folder: str | os.PathLike, depth_scale: float | None, limit: int) -> Iterator[dict]:
-    """``{"rgb", "depth"}`` network inputs of the frames of a ``rgb/`` + ``depth/`` folder."""
+    """``{"rgb", "depth"}`` network inputs of the first ``limit`` frames of a ``folder`` layout
+    (:class:`~dmzoo.data.layouts.folder.FolderSource`: ``rgb/`` + ``depth/``)."""
     from dmzoo.data.base import rgb_to_tensor
-    from dmzoo.data.folder import DEPTH_SUFFIXES, RGB_SUFFIXES, index_folder
-    from dmzoo.data.io import DataError, read_depth_array, read_rgb, require_dir, resize_rgb
+    from dmzoo.data.io import DataError
+    from dmzoo.data.layouts.folder import FolderSource
 
-    root = require_dir(folder, "calibration folder", "pass a folder holding rgb/ and depth/ frames")
-    rgb_files, _ = index_folder(require_dir(root / "rgb", "calibration colour folder", "put colour images in rgb/"),
-                                RGB_SUFFIXES)
-    depth_files, _ = index_folder(require_dir(root / "depth", "calibration depth folder",
-                                              "put sensor depth maps in depth/"), DEPTH_SUFFIXES)
-    stems = sorted(set(rgb_files) & set(depth_files))[:limit]
-    if not stems:
-        raise DataError(f"{root}: no calibration frames (no stem has both rgb/<stem>.jpg|png and "
+    source = FolderSource(folder, depth_scale=depth_scale)
+    if len(source) == 0:
+        raise DataError(f"{source.root}: no calibration frames (no stem has both rgb/<stem>.jpg|png and "
                         "depth/<stem>.png|tif|npy)")
-    for stem in stems:
-        depth = read_depth_array(depth_files[stem], depth_scale).astype(np.float32)
-        rgb = resize_rgb(read_rgb(rgb_files[stem]), depth.shape)
-        yield {"rgb": rgb_to_tensor(rgb)[None].numpy(), "depth": depth[None, None]}
+    for index in range(min(limit, len(source))):
+        frame = source.read(index)
+        yield {"rgb": rgb_to_tensor(frame.rgb)[None].numpy(), "depth": frame.depth[None, None]}
 
 
 def quantize_int8(onnx_path: str | os.PathLike, output: str | os.PathLike, calibrate: str | os.PathLike,

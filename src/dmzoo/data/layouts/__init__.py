@@ -8,6 +8,7 @@ own intrinsics. The names are those of ``RGBDFolderDataModule(layout=...)``,
 =================  ===================================================  =====================
 layout             what                                                 confidence_threshold
 =================  ===================================================  =====================
+``folder``         your own rgb/ + depth/ files with matching stems      none in the data
 ``tum``            TUM RGB-D sequence (rgb.txt / depth.txt, depth/5000)  none in the data
 ``redwood``        Open3D / Redwood: color/, depth/ mm, JSON intrinsics  none in the data
 ``stray``          Stray Scanner: rgb.mp4, depth/ mm, confidence/        1 (drops low)
@@ -29,6 +30,7 @@ from dmzoo.data.base import Discovery, holdout_indices
 from dmzoo.data.layouts.arkitscenes import ArkitScenesSource
 from dmzoo.data.layouts.azure_kinect import AzureKinectSource
 from dmzoo.data.layouts.base import CaptureFrame, CaptureSource, SubsetSource
+from dmzoo.data.layouts.folder import FolderSource
 from dmzoo.data.layouts.realsense import RealSenseSource
 from dmzoo.data.layouts.redwood import RedwoodSource
 from dmzoo.data.layouts.rosbag import RosbagSource
@@ -39,7 +41,7 @@ from dmzoo.data.layouts.tum import TumSource
 __all__ = ["LAYOUTS", "CaptureFrame", "CaptureSource", "open_capture", "split_capture"]
 
 LAYOUTS: dict[str, type[CaptureSource]] = {
-    source.layout: source for source in (TumSource, RedwoodSource, StraySource, ArkitScenesSource,
+    source.layout: source for source in (FolderSource, TumSource, RedwoodSource, StraySource, ArkitScenesSource,
                                          ScanNetSensSource, RealSenseSource, RosbagSource, AzureKinectSource)
 }
 
@@ -47,8 +49,7 @@ LAYOUTS: dict[str, type[CaptureSource]] = {
 def open_capture(layout: str, root: str | os.PathLike, **options: Any) -> CaptureSource:
     """The reader of ``layout`` on ``root``; ``options`` are its keyword arguments."""
     if layout not in LAYOUTS:
-        raise ValueError(f"unknown capture layout {layout!r}; choose one of 'folder' (rgb/ + depth/), "
-                         f"{', '.join(map(repr, LAYOUTS))}")
+        raise ValueError(f"unknown capture layout {layout!r}; choose one of {', '.join(map(repr, LAYOUTS))}")
     return LAYOUTS[layout](root, **options)
 
 
