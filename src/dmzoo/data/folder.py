@@ -75,9 +75,6 @@ class RGBDFolderDataModule(DepthDataModule):
                  val_fraction: float = 0.1, input_mode: str | None = None, layout: str = "folder",
                  stride: int = 1, confidence_threshold: int | None = None, grid: Grid | None = None,
                  layout_options: dict[str, Any] | None = None, **kwargs: Any) -> None:
-        if int(stride) < 1:
-            raise ValueError(f"stride must be >= 1 (keep every stride-th frame), got {stride}")
-        self.stride = int(stride)
         reading = dict(stride=stride, confidence_threshold=confidence_threshold, grid=grid, image_size=image_size,
                        **(layout_options or {}))
         self.capture: CaptureSource | None = None
@@ -92,13 +89,11 @@ class RGBDFolderDataModule(DepthDataModule):
         super().__init__(root, input_mode=input_mode or ("sensor" if self.has_gt else "emulate_from_sensor"),
                          **kwargs)
         holdout_indices(0, val_fraction)  # validates the fraction
-        self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
-        self.resize_rgb_to_depth = bool(resize_rgb_to_depth)
         self.val_fraction = float(val_fraction)
         self._check_modes_possible(has_sensor=True, has_gt=self.has_gt)
         if layout == "folder":
             self._folder_reading = dict(reading, depth_scale=depth_scale, gt_scale=gt_scale, with_gt=self.has_gt,
-                                        exact_sizes=not self.resize_rgb_to_depth)
+                                        exact_sizes=not resize_rgb_to_depth)
             self.capture = FolderSource(root_path, **self._folder_reading)
 
     def _require_root(self, root: str | os.PathLike | None) -> Path:
