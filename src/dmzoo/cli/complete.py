@@ -27,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="output 16-bit PNG units per metre (1000 = millimetres)")
     parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
                         help="pinhole intrinsics of the depth grid in pixels; writes PLY point clouds")
-    parser.add_argument("--layout", choices=("folder", *LAYOUTS), default="folder",
+    parser.add_argument("--layout", choices=tuple(LAYOUTS), default="folder",
                         help="the input's capture layout (see dmzoo.data.layouts); its own intrinsics "
                              "write the PLY files; --depth-scale is for 'folder' only")
     parser.add_argument("--stride", type=int, default=1, help="capture layouts: every k-th frame")
@@ -50,7 +50,7 @@ def main(argv: Sequence[str]) -> int:
     arguments, a model that does not load or an input that cannot be read."""
     from dmzoo.data.layouts import open_capture
     from dmzoo.data.verify import predict_options
-    from dmzoo.inference import predict_capture, predict_folder
+    from dmzoo.inference import predict_capture
 
     args = build_parser().parse_args(list(argv))
     viewer = None
@@ -59,21 +59,20 @@ def main(argv: Sequence[str]) -> int:
         vars(args).update(settings)
         viewer = open_viewer(args.rerun)
         model = session_model(args.model)
-        if args.layout == "folder":
-            report = predict_folder(model, args.input, args.output, depth_scale=args.depth_scale,
-                                    png_scale=args.png_scale, intrinsics=args.intrinsics, device=args.device,
-                                    align_median=args.align_median, depth_range=args.depth_range,
-                                    runtime=args.runtime, on_frame=viewer)
-        else:
-            if args.grid is not None:
-                layout_options["grid"] = args.grid
-            if args.extrinsics is not None:
-                layout_options["extrinsics"] = args.extrinsics
-            source = open_capture(args.layout, args.input, stride=args.stride,
-                                  confidence_threshold=args.confidence_threshold, **layout_options)
-            report = predict_capture(model, source, args.output, png_scale=args.png_scale,
-                                     intrinsics=args.intrinsics, device=args.device, align_median=args.align_median,
-                                     depth_range=args.depth_range, runtime=args.runtime, on_frame=viewer)
+        if args.depth_scale is not None:
+            if args.layout != "folder":
+                raise ValueError(f"--depth-scale is for the folder layout; a {args.layout} capture records its own "
+                                 "depth units")
+            layout_options["depth_scale"] = args.depth_scale
+        if args.grid is not None:
+            layout_options["grid"] = args.grid
+        if args.extrinsics is not None:
+            layout_options["extrinsics"] = args.extrinsics
+        source = open_capture(args.layout, args.input, stride=args.stride,
+                              confidence_threshold=args.confidence_threshold, **layout_options)
+        report = predict_capture(model, source, args.output, png_scale=args.png_scale,
+                                 intrinsics=args.intrinsics, device=args.device, align_median=args.align_median,
+                                 depth_range=args.depth_range, runtime=args.runtime, on_frame=viewer)
     except COMMAND_ERRORS as error:
         return report_error("complete", error)
     finally:
