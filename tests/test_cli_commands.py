@@ -65,11 +65,12 @@ def test_the_lightning_cli_names_import_from_dmzoo_cli_too():
 def test_predict_input_runs_complete_after_a_one_line_deprecation_notice(tmp_path, random_b0_checkpoint, capsys):
     frames = tmp_path / "frames"
     datasets.write_rgbd_folder(frames, count=2)
+    camera = ["--intrinsics", "500", "500", "16", "12"]
     assert main(["complete", "--model", str(random_b0_checkpoint), "--input", str(frames),
-                 "--output", str(tmp_path / "new")]) == 0
+                 "--output", str(tmp_path / "new"), *camera]) == 0
     assert capsys.readouterr().err == ""
     assert main(["predict", "--checkpoint", str(random_b0_checkpoint), f"--input={frames}",
-                 "--output", str(tmp_path / "old")]) == 0
+                 "--output", str(tmp_path / "old"), *camera]) == 0
     captured = capsys.readouterr()
     assert captured.err == PREDICT_INPUT_DEPRECATED + "\n"
     assert PREDICT_INPUT_DEPRECATED.startswith("dmzoo predict: warning: ") and "`dmzoo complete`" in \

@@ -86,7 +86,8 @@ def main(argv: Sequence[str]) -> int:
         print(f"unreadable: {line}", file=sys.stderr)
     if report.without_ply:
         print(f"no PLY for {len(report.without_ply)} frame(s): the capture gives no intrinsics; pass "
-              "--intrinsics FX FY CX CY (or the layout's intrinsics option, e.g. -o camera=freiburg1)",
+              "--intrinsics FX FY CX CY (or the layout's intrinsics option, e.g. -o intrinsics=FILE for a folder, "
+              "-o camera=freiburg1 for tum)",
               file=sys.stderr)
     print(f"wrote {len(report.written)} frame(s) to {args.output}; {len(report.missing)} missing pair(s), "
           f"{len(report.failed)} unreadable")
