@@ -354,7 +354,7 @@ def test_predict_completes_a_recording_file_and_writes_its_point_clouds(tmp_path
                 "state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams)}, checkpoint)
     recording = M.write_azure_mkv(tmp_path / "rec.mkv", frames=1)
     out = tmp_path / "out"
-    assert main(["predict", "--checkpoint", str(checkpoint), "--runtime", "torch", "--layout", "azure_kinect",
+    assert main(["complete", "--checkpoint", str(checkpoint), "--runtime", "torch", "--layout", "azure_kinect",
                  "--input", str(recording.path), "--output", str(out)]) == 0
     assert f"wrote 1 frame(s) to {out}" in capsys.readouterr().out
     assert sorted(p.name for p in out.iterdir()) == ["000000.ply", "000000_color.png", "000000_depth.png"]

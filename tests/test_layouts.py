@@ -199,7 +199,7 @@ def test_fine_tune_config_trains_on_a_capture_and_predict_writes_ply_with_its_in
     checkpoint = runs / "checkpoints" / "last.ckpt"
     assert checkpoint.is_file()
     out = tmp_path / "predicted"
-    assert main(["predict", "--checkpoint", str(checkpoint), "--input", str(capture.root), "--layout", "tum",
+    assert main(["complete", "--checkpoint", str(checkpoint), "--input", str(capture.root), "--layout", "tum",
                  "--stride", "3", "--output", str(out)]) == 0
     assert f"wrote 2 frame(s) to {out}" in capsys.readouterr().out
     header = (out / f"{capture.names[3]}.ply").read_bytes()[:200]
@@ -209,7 +209,7 @@ def test_fine_tune_config_trains_on_a_capture_and_predict_writes_ply_with_its_in
     redwood = F.write_redwood(tmp_path / "redwood", frames=2)
     (redwood.root / "camera_intrinsic.json").unlink()
     bare = tmp_path / "bare"
-    assert main(["predict", "--checkpoint", str(checkpoint), "--input", str(redwood.root),
+    assert main(["complete", "--checkpoint", str(checkpoint), "--input", str(redwood.root),
                  "--layout", "redwood", "--output", str(bare)]) == 0
     assert "no PLY for 2 frame(s): the capture gives no intrinsics" in capsys.readouterr().err
     assert (bare / "000000_depth.png").is_file() and not list(bare.glob("*.ply"))

@@ -41,7 +41,7 @@ import dmzoo
 from dmzoo.cli import main
 graph, frames, out, runtimes, config = sys.argv[1:]
 for runtime in runtimes.split(","):
-    assert main(["predict", "--checkpoint", graph, "--input", frames, "--output", f"{out}/{runtime}",
+    assert main(["complete", "--checkpoint", graph, "--input", frames, "--output", f"{out}/{runtime}",
                  "--runtime", runtime]) == 0
 hub_telemetry_off = None
 if config:

@@ -315,7 +315,7 @@ def test_predict_completes_a_bag_file(tmp_path, planted_cache, capsys):
 
     capture = write_realsense_capture(tmp_path / "r.bag", frames=2)
     out = tmp_path / "out"
-    assert main(["predict", "--model", "dm_lrn_b0.mp3d", "--input", str(capture.root), "--layout", "realsense",
+    assert main(["complete", "--model", "dm_lrn_b0.mp3d", "--input", str(capture.root), "--layout", "realsense",
                  "--output", str(out), "--png-scale", "0.01"]) == 0  # the reference weights' depth range
     assert f"wrote 2 frame(s) to {out}" in capsys.readouterr().out
     assert (out / "000001_depth.png").is_file() and (out / "000001.ply").read_bytes().startswith(b"ply\n")

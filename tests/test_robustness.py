@@ -68,7 +68,7 @@ def test_a_crafted_checkpoint_runs_no_code_through_any_entry_point(tmp_path, cap
                  lambda: complete(rgb, depth, crafted)):
         with pytest.raises(CheckpointError, match=r"crafted\.ckpt. was not loaded: it refers to \S*exec"):
             load()
-    for command in (["predict", "--checkpoint", str(crafted), "--input", str(frames), "--output", str(tmp_path / "o")],
+    for command in (["complete", "--checkpoint", str(crafted), "--input", str(frames), "--output", str(tmp_path / "o")],
                     ["export", "--checkpoint", str(crafted), "--format", "torchscript"],
                     ["test", "--config", SAMPLE, "--ckpt_path", str(crafted)],
                     ["fit", "--config", SAMPLE, "--ckpt_path", str(crafted)]):

@@ -210,15 +210,15 @@ def test_verify_data_and_predict_read_a_bag(tmp_path, capsys, planted_cache):
     assert verify_main(["rosbag", str(recorded.path)], out=out) == 0, out.getvalue()
     assert "usable for predict (not fit, test): no problems found." in out.getvalue()  # 3 frames: no val split
     written = tmp_path / "predicted"
-    assert main(["predict", "--model", "dm_lrn_b0.mp3d", "--input", str(recorded.path), "--layout", "rosbag",
+    assert main(["complete", "--model", "dm_lrn_b0.mp3d", "--input", str(recorded.path), "--layout", "rosbag",
                  "-o", "max_time_difference=0.01", "--png-scale", "1", "--output", str(written)]) == 0
     assert "wrote 3 frame(s)" in capsys.readouterr().out
     assert (written / f"{R.START_NS}_depth.png").is_file() and (written / f"{R.START_NS}.ply").is_file()
     # Separate cameras without a transform: the error says to pass --extrinsics, which then works.
     bare = R.write_bag(tmp_path / "bare.bag", frames=1, tf=None)
-    assert main(["predict", "--model", "dm_lrn_b0.mp3d", "--input", str(bare.path), "--layout", "rosbag",
+    assert main(["complete", "--model", "dm_lrn_b0.mp3d", "--input", str(bare.path), "--layout", "rosbag",
                  "--output", str(tmp_path / "bare_out")]) == 2
     assert "--extrinsics FILE on the command line" in capsys.readouterr().err
-    assert main(["predict", "--model", "dm_lrn_b0.mp3d", "--input", str(bare.path), "--layout", "rosbag",
+    assert main(["complete", "--model", "dm_lrn_b0.mp3d", "--input", str(bare.path), "--layout", "rosbag",
                  "--extrinsics", "identity", "--png-scale", "1", "--output", str(tmp_path / "bare_out")]) == 0
     assert cv2.imread(str(tmp_path / "bare_out" / f"{R.START_NS}_depth.png"), cv2.IMREAD_UNCHANGED).shape == R.COLOR_SIZE

@@ -293,7 +293,7 @@ def test_complete_and_predict_with_an_exported_runtime_match_pytorch(sessions, c
     (frames / "depth").mkdir()
     Image.fromarray(rgb).save(frames / "rgb" / "a.png")
     Image.fromarray(np.rint(depth * 1000).astype(np.uint16)).save(frames / "depth" / "a.png")
-    assert main(["predict", "--checkpoint", str(path), "--input", str(frames), "--output", str(tmp_path / "out"),
+    assert main(["complete", "--checkpoint", str(path), "--input", str(frames), "--output", str(tmp_path / "out"),
                  "--runtime", EXPORTED[0]]) == 0
     written = np.asarray(Image.open(tmp_path / "out" / "a_depth.png")) / 1000
     sensor = np.rint(depth * 1000) / 1000

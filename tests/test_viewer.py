@@ -51,7 +51,7 @@ def packed_rgba(colours):
 def test_predict_logs_each_frame_in_3d_and_rerun_reads_it_back(tmp_path, random_b0_checkpoint, capsys):
     capture = F.write_tum(tmp_path, frames=3)
     recording = tmp_path / "frames.rrd"
-    assert main(["predict", "--checkpoint", str(random_b0_checkpoint), "--input", str(capture.root), "--layout", "tum",
+    assert main(["complete", "--checkpoint", str(random_b0_checkpoint), "--input", str(capture.root), "--layout", "tum",
                  "--output", str(tmp_path / "out"), "--rerun", str(recording)]) == 0
     assert f"wrote the Rerun recording {recording} (open it with: rerun {recording})" in capsys.readouterr().out
     logged = read_rrd(recording)
