@@ -44,7 +44,7 @@ class BatchNormSchedule(L.Callback):
       its affine weight and bias keep training, and drop-connect is off.
     - ``"paper"``: the paper's wording ("afterwards these parameters are fixed"): only the
       batch-norm layers go to eval mode, their affine weight and bias are fixed too (unless
-      ``freeze_affine=False``), and drop-connect stays on. dmzoo's behaviour before 0.2.
+      ``freeze_affine=False``), and drop-connect stays on.
 
     Fixed affine weights have their gradients dropped before each optimizer step, so Adam
     leaves them unchanged (no momentum drift), and the set of parameters that DDP reduces stays
