@@ -22,7 +22,7 @@ from dmzoo.losses import build_loss, list_losses
 from dmzoo.losses.base import global_batch_mean
 from dmzoo.metrics import build_metrics
 from dmzoo.models import create_model, list_models
-from dmzoo.ops import align_median_log_depth
+from dmzoo.ops import completed_depth
 
 
 #: ``DepthCompletionSystem(optimizer=...)``: the optimiser classes by name.
@@ -331,15 +331,15 @@ class DepthCompletionSystem(L.LightningModule):
         official = self.model.outputs(batch["rgb"], batch["depth"], **extra)
         return self.model.log_depth(official), official
 
-    def _evaluation_forward(self, batch: Mapping[str, Any], outputs: bool
+    def _evaluation_forward(self, batch: Mapping[str, Any], outputs: bool,
+                            output: Literal["depth", "log_depth"] = "log_depth"
                             ) -> tuple[torch.Tensor, Mapping[str, torch.Tensor] | None]:
-        """:meth:`_forward` in float32 with ``eval_fp32``, median-aligned if configured."""
+        """:meth:`_forward` in float32 with ``eval_fp32``, median-aligned if configured, as log
+        depth or (``output="depth"``) metres (:func:`~dmzoo.ops.completed_depth`)."""
         device = batch["rgb"].device.type
         with torch.autocast(device, enabled=False) if self.hparams.eval_fp32 else nullcontext():
             log_depth, official = self._forward(batch, outputs)
-        if self.hparams.align_median:
-            log_depth = align_median_log_depth(log_depth, batch["depth"])
-        return log_depth, official
+        return completed_depth(log_depth, batch["depth"], self.hparams.align_median, output), official
 
     # -------------------------------------------------------------------------- the loops
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
@@ -387,7 +387,7 @@ class DepthCompletionSystem(L.LightningModule):
 
         Raises ``ValueError`` naming the frames when a prediction is not finite (corrupt weights).
         """
-        depth = self._evaluation_forward(batch, outputs=False)[0].exp()
+        depth = self._evaluation_forward(batch, outputs=False, output="depth")[0]
         finite = torch.isfinite(depth).flatten(1).all(dim=1)
         if not finite.all():
             names = batch.get("name") or list(range(len(finite)))

@@ -1,4 +1,5 @@
-"""Tensor operations that models, losses and export share: a row-wise argsort and the median shift.
+"""Tensor operations that models, losses and export share: a row-wise argsort, the median shift,
+and the step from a network's log depth to the completed depth (:func:`completed_depth`).
 
 Nothing here imports from :mod:`dmzoo.models` or :mod:`dmzoo.losses`; both import from here.
 """
@@ -11,8 +12,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["SortBackend", "align_median_log_depth", "argsort_rows", "check_sort_backend", "in_export", "in_graph",
-           "median_log_shift"]
+__all__ = ["SortBackend", "align_median_log_depth", "argsort_rows", "check_sort_backend", "completed_depth",
+           "in_export", "in_graph", "median_log_shift"]
 
 SortBackend = Literal["auto", "torch", "numpy"]
 _BACKENDS = ("auto", "torch", "numpy")
@@ -90,6 +91,21 @@ def median_log_shift(log_pred: Tensor, sensor_depth: Tensor) -> Tensor:
     return torch.where(count > 0, shift, 0.0).to(log_pred.dtype).reshape(batch, 1, 1, 1)
 
 
+def completed_depth(log_depth: Tensor, sensor_depth: Tensor, align_median: bool = False,
+                    output: Literal["depth", "log_depth"] = "depth") -> Tensor:
+    """What a network's log depth (B, 1, H, W) completes to: shifted by :func:`median_log_shift`
+    against ``sensor_depth`` (metres) when ``align_median``, then metres (``exp``), or the shifted
+    log depth with ``output="log_depth"``.
+
+    The one place of the median shift and exp: ``DepthCompletionNet.predict``, the exported graph
+    (:class:`~dmzoo.export.ExportableDepthModel`) and ``DepthCompletionSystem``'s evaluation and
+    prediction all call it. No input checks, so that it records into a graph.
+    """
+    if align_median:
+        log_depth = log_depth + median_log_shift(log_depth, sensor_depth)
+    return log_depth.exp() if output == "depth" else log_depth
+
+
 def align_median_log_depth(log_pred: Tensor, sensor_depth: Tensor) -> Tensor:
     """Shift each image's log depth so its median over the sensor's valid pixels matches the
     median of ``log(sensor_depth)`` there (:func:`median_log_shift`; no ground truth is used).
@@ -113,4 +129,4 @@ def align_median_log_depth(log_pred: Tensor, sensor_depth: Tensor) -> Tensor:
             f"align_median_log_depth: log_pred ({log_pred.dtype}) and sensor_depth "
             f"({sensor_depth.dtype}) must be floating point; sensor_depth in metres."
         )
-    return log_pred + median_log_shift(log_pred, sensor_depth)
+    return completed_depth(log_pred, sensor_depth, align_median=True, output="log_depth")

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from dmzoo.deprecation import renamed
-from dmzoo.ops import align_median_log_depth, in_graph
+from dmzoo.ops import completed_depth, in_graph
 
 #: ImageNet statistics for RGB in [0, 1].
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -160,10 +160,7 @@ class DepthCompletionNet(nn.Module):
         valid sensor pixels equals that of the sensor (no ground truth is used). This pins the
         global scale that the pairwise losses leave free.
         """
-        log_depth = self(rgb, depth, mask)
-        if align_median:
-            log_depth = align_median_log_depth(log_depth, depth)
-        return log_depth.exp()
+        return completed_depth(self(rgb, depth, mask), depth, align_median)
 
 
 # The old name, still importable with a DeprecationWarning.
