@@ -6,6 +6,7 @@ from PIL import Image
 
 from dmzoo import DepthCompletionSystem
 from dmzoo.inference import Intrinsics, complete, predict_folder
+from dmzoo.reference import ModelReferenceError
 
 
 @pytest.fixture(scope="module")
@@ -34,9 +35,10 @@ def test_complete_takes_a_pretrained_tag(planted_cache):
     rgb, depth = frame(1, 24, 32)
     reference = DepthCompletionSystem(model="dm_lrn_b0", init_weights=str(planted_cache)).eval()
     np.testing.assert_array_equal(complete(rgb, depth, "dm_lrn_b0.mp3d"), complete(rgb, depth, reference))
-    with pytest.raises(ValueError, match=r"checkpoint 'dm_lrn_b9.mp3d' does not exist; .*or a pretrained tag: "
-                                         r"dm_lrn_b0.mp3d"):
+    with pytest.raises(ModelReferenceError) as refused:
         complete(rgb, depth, "dm_lrn_b9.mp3d")
+    assert str(refused.value) == ("unknown model 'dm_lrn_b9.mp3d'; did you mean 'dm_lrn_b4.mp3d'? (dmzoo models "
+                                  "lists the names, dmzoo models --pretrained the tags)")
 
 
 def test_complete_rejects_bad_arrays(module):

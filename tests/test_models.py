@@ -24,9 +24,15 @@ def test_registry_lists_the_paper_models_and_the_lite_ones():
     assert dmzoo.list_models("dm_lrn_lite_*") == lite
 
 
-def test_unknown_model_lists_choices():
-    with pytest.raises(ValueError, match="unknown model 'dm_lrn_b9'.*dm_lrn_b0"):
+def test_an_unknown_model_is_refused_in_one_line_with_the_closest_name_or_the_choices():
+    with pytest.raises(dmzoo.models.registry.ModelReferenceError) as refused:
         dmzoo.create_model("dm_lrn_b9")
+    assert str(refused.value) == ("unknown model 'dm_lrn_b9'; did you mean 'dm_lrn_b4'? (dmzoo models lists the "
+                                  "names, dmzoo models --pretrained the tags)")
+    with pytest.raises(ValueError, match=r"^unknown model 'zzz'; registered models: dm_lrn_b0, .*, van_gansbeke2019; "
+                                         r"pretrained tags: dmzoo models --pretrained; a file is a \.ckpt checkpoint "
+                                         r"or an \.onnx graph$"):
+        dmzoo.create_model("zzz")
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -341,7 +341,7 @@ def test_auto_runs_the_fastest_installed_runtime_for_a_checkpoint_on_the_cpu(mon
     assert resolve_runtime() == "torch"
 
 
-def test_runtime_names_and_missing_runtimes_are_refused_with_the_fix(monkeypatch):
+def test_runtime_names_and_missing_runtimes_are_refused_with_the_fix(monkeypatch, tmp_path):
     with pytest.raises(ValueError, match=r"unknown runtime 'tensorrt'; choose auto, torch, onnxruntime, openvino"):
         resolve_runtime("tensorrt")
     monkeypatch.setenv("DMZOO_RUNTIME", "onnx")
@@ -354,8 +354,10 @@ def test_runtime_names_and_missing_runtimes_are_refused_with_the_fix(monkeypatch
         resolve_runtime("onnxruntime", exportable=False)
     with pytest.raises(ValueError, match="runs on the CPU"):
         resolve_runtime("onnxruntime", device="cuda")
-    with pytest.raises(ValueError, match="an ONNX graph: run it with runtime="):
-        CompletionSession("model.onnx", "torch")
+    graph = tmp_path / "model.onnx"
+    graph.write_bytes(b"graph")  # refused before it is read
+    with pytest.raises(ValueError, match=f"^{graph} is an ONNX graph: run it with runtime="):
+        CompletionSession(graph, "torch")
 
 
 def test_torch_session_leaves_the_callers_network_as_it_was(rgbd):

@@ -90,7 +90,8 @@ def test_capture_table_says_it_used_held_out_readings(tmp_path, capsys):
 def test_a_model_without_weights_is_refused_with_the_way_out():
     with pytest.raises(ValueError, match="'lrn_mask_b0' has no trained weights.*pretrained tag or a checkpoint"):
         zoo_compare.resolve_model("lrn_mask_b0")
-    with pytest.raises(ValueError, match="'nope' is neither a checkpoint file, nearest_fill nor a model"):
+    with pytest.raises(ValueError, match=r"^--models 'nope': unknown model 'nope'; registered models: dm_lrn_b0, .*; "
+                                         r"or nearest_fill, or MODEL=FILE$"):
         zoo_compare.resolve_model("nope")
 
 

@@ -28,7 +28,8 @@ from torch import nn
 
 from dmzoo.atomic import atomic_paths, write_atomically
 from dmzoo.models.base import DepthCompletionNet
-from dmzoo.ops import median_log_shift
+from dmzoo.ops import completed_depth
+from dmzoo.reference import ModelLike, load_network, parse_reference
 
 __all__ = ["ExportableDepthModel", "as_exportable", "export_model", "export_onnx", "export_torchscript",
            "load_for_export"]
@@ -41,8 +42,8 @@ FORMATS: tuple[str, ...] = ("onnx", "torchscript")
 SECOND_SIZE_STEP = 33
 #: ONNX output name per ``output`` choice (an input is already called ``depth``).
 OUTPUT_NAMES = {"depth": "completed_depth", "log_depth": "log_depth"}
-#: What the exporters take: a network, a ``DepthCompletionSystem``, a wrapper, a checkpoint or a tag.
-Exportable = nn.Module | str | os.PathLike
+#: What the exporters take: a model reference (:mod:`dmzoo.reference`; not a graph) or a wrapper.
+Exportable = ModelLike | nn.Module
 
 
 class ExportableDepthModel(nn.Module):
@@ -66,39 +67,31 @@ class ExportableDepthModel(nn.Module):
         self.model, self.output, self.align_median = model, output, bool(align_median)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        log_depth = self.model(rgb, depth)  # the mask is depth > 0; checks are skipped in a graph
-        if self.align_median:
-            log_depth = log_depth + median_log_shift(log_depth, depth)
-        return log_depth.exp() if self.output == "depth" else log_depth
+        # The mask is depth > 0; the network's checks are skipped in a graph.
+        return completed_depth(self.model(rgb, depth), depth, self.align_median, self.output)
 
 
-def load_for_export(checkpoint: str | os.PathLike, output: Literal["depth", "log_depth"] = "depth"
-                    ) -> ExportableDepthModel:
-    """The model of a checkpoint or a pretrained tag, wrapped for export, in eval mode on the CPU."""
-    from dmzoo.inference import load_module
-
-    return as_exportable(load_module(checkpoint), output)
+def load_for_export(reference: ModelLike, output: Literal["depth", "log_depth"] = "depth") -> ExportableDepthModel:
+    """The model of any reference but a graph (a name, a tag, a checkpoint, a system, a network),
+    wrapped for export in eval mode (:func:`as_exportable`); what :func:`export_model` exports."""
+    return as_exportable(reference, output)
 
 
 def as_exportable(model: Exportable, output: Literal["depth", "log_depth"] | None = None) -> ExportableDepthModel:
-    """``model`` wrapped for export, in eval mode: a network, a system, a checkpoint or a pretrained tag.
+    """``model`` wrapped for export, in eval mode: an ``ExportableDepthModel`` as it is, or a model
+    reference (:func:`dmzoo.reference.load_network`; an exported graph is refused).
 
     A ``DepthCompletionSystem`` (or its checkpoint, or a tag) keeps its ``align_median`` setting; a
     bare network is exported without the median shift. ``output`` defaults to ``"depth"``, or to
     the wrapper's own for an ``ExportableDepthModel``.
     """
-    from dmzoo.module import DepthCompletionSystem
-
     if isinstance(model, ExportableDepthModel):
         if output is not None and output != model.output:
             raise ValueError(f"the ExportableDepthModel was built with output={model.output!r}, not {output!r}; "
                              "build it with the output you want, or pass its .model")
         return model.eval()
-    if isinstance(model, (str, os.PathLike)):
-        return load_for_export(model, output or "depth")
-    if isinstance(model, DepthCompletionSystem):
-        return ExportableDepthModel(model.model, output or "depth", bool(model.hparams.align_median)).eval()
-    return ExportableDepthModel(model, output or "depth").eval()
+    network, aligned = load_network(parse_reference(model).require_torch("export"))
+    return ExportableDepthModel(network, output or "depth", aligned).eval()
 
 
 def _example_inputs(height: int, width: int, batch: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
@@ -134,7 +127,7 @@ def export_onnx(model: Exportable, path: str | os.PathLike, example_size: tuple[
                 output: Literal["depth", "log_depth"] | None = None) -> Path:
     """Write ``model`` as ONNX (inputs ``rgb``, ``depth``; output ``depth``) and check it with onnx.
 
-    ``model`` is anything :func:`as_exportable` takes (a network, a system, a checkpoint, a tag).
+    ``model`` is anything :func:`as_exportable` takes (a model reference but a graph, or a wrapper).
 
     With ``dynamic`` the batch, height and width axes are symbolic, so one file serves any image
     size; the example size only drives the export. ``None`` (default): dynamic unless the
@@ -212,7 +205,7 @@ def export_torchscript(model: Exportable, path: str | os.PathLike, example_size:
                        output: Literal["depth", "log_depth"] | None = None) -> Path:
     """Write ``model`` as a traced TorchScript file, loadable with ``torch.jit.load`` without dmzoo.
 
-    ``model`` is anything :func:`as_exportable` takes (a network, a system, a checkpoint, a tag).
+    ``model`` is anything :func:`as_exportable` takes (a model reference but a graph, or a wrapper).
 
     Tracing records tensor-shape arithmetic symbolically, so the file also runs at sizes other
     than the example one, except for a network whose ``fixed_export_size`` names a reason (a
@@ -276,13 +269,14 @@ def _refuse_small_example(model: ExportableDepthModel, example_size: tuple[int, 
                          f"{side}, the smallest being 1x{side} (dmzoo export --height {height} --width {side})")
 
 
-def export_model(checkpoint: str | os.PathLike, path: str | os.PathLike, format: ExportFormat = "onnx",
+def export_model(reference: ModelLike, path: str | os.PathLike, format: ExportFormat = "onnx",
                  example_size: tuple[int, int] = (256, 320), output: Literal["depth", "log_depth"] = "depth",
                  opset: int = 18) -> Path:
-    """Load a checkpoint or a pretrained tag and export it (what ``dmzoo export`` runs); returns the written file."""
+    """Load a model reference (a checkpoint, a tag, a name, a system, a network; not a graph) and
+    export it (what ``dmzoo export`` runs); returns the written file."""
     if format not in FORMATS:
         raise ValueError(f"export format must be one of {', '.join(FORMATS)}, got {format!r}")
-    model = load_for_export(checkpoint, output)
+    model = load_for_export(reference, output)
     if format == "onnx":
         return export_onnx(model, path, example_size, opset=opset)
     return export_torchscript(model, path, example_size)

@@ -20,7 +20,6 @@ non-finite prediction (corrupt weights) are errors that name the frame.
 """
 from __future__ import annotations
 
-import copy
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -29,21 +28,17 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 
 from dmzoo.checkpoint_io import write_atomically
-from dmzoo.data.base import rgb_to_tensor
 from dmzoo.data.io import PLAUSIBLE_DEPTH_M, UINT16_INVALID, DataError, check_depth_plausible
 from dmzoo.data.layouts import CaptureSource
-from dmzoo.models import PRETRAINED, list_models
-from dmzoo.models.base import DepthCompletionNet
-from dmzoo.module import DepthCompletionSystem
-from dmzoo.runtimes import CompletionSession, Runtime, resolve_runtime, session_for
+from dmzoo.reference import ModelLike, load_system
+from dmzoo.runtimes import CompletionSession, Runtime, session_for
 
 __all__ = ["CompletedFrame", "FolderPrediction", "Intrinsics", "complete", "load_module", "point_cloud",
            "predict_capture", "predict_folder", "write_depth_png", "write_color_png", "write_ply"]
 
-ModelOrCheckpoint = DepthCompletionSystem | DepthCompletionNet | str | os.PathLike
+ModelOrCheckpoint = ModelLike
 #: Maximum depth a 16-bit PNG can hold at scale ``s``: 65535 / s metres.
 UINT16_MAX = 65535
 
@@ -78,105 +73,11 @@ class Intrinsics:
         raise ValueError(f"intrinsics must be (fx, fy, cx, cy) or a 3x3 camera matrix, got shape {array.shape}")
 
 
-def load_module(checkpoint: str | os.PathLike, map_location: str | torch.device = "cpu") -> DepthCompletionSystem:
-    """A ``DepthCompletionSystem`` in eval mode from a checkpoint file or a pretrained tag.
-
-    A tag (``dm_lrn_b4.mp3d``; ``dmzoo.list_models(pretrained=True)``) loads its trained weights,
-    downloaded once into the torch hub cache. Raises naming a file that does not exist.
-    """
-    path = Path(checkpoint)
-    if not path.is_file() and isinstance(checkpoint, str) and checkpoint in PRETRAINED:
-        return DepthCompletionSystem(model=checkpoint, pretrained=True).to(map_location).eval()
-    if not path.is_file():
-        raise ValueError(f"checkpoint {os.fspath(path)!r} does not exist; pass the .ckpt file written by "
-                         "`dmzoo fit` (e.g. <default_root_dir>/checkpoints/last.ckpt) or a pretrained tag: "
-                         f"{', '.join(list_models(pretrained=True))}")
-    return DepthCompletionSystem.load_from_checkpoint(path, map_location=map_location).eval()
+#: :func:`dmzoo.reference.load_system` under its earlier name: a ``DepthCompletionSystem`` in eval
+#: mode from any model reference (a name, a tag, a ``.ckpt`` file; a system in memory as it is).
+load_module = load_system
 
 
-def _as_network(model_or_checkpoint: ModelOrCheckpoint) -> tuple[nn.Module, bool]:
-    """The network and whether to median-align its output (from the module's settings)."""
-    if isinstance(model_or_checkpoint, (str, os.PathLike)):
-        model_or_checkpoint = load_module(model_or_checkpoint)
-    if isinstance(model_or_checkpoint, DepthCompletionSystem):
-        return model_or_checkpoint.model, bool(model_or_checkpoint.hparams.align_median)
-    if isinstance(model_or_checkpoint, DepthCompletionNet):
-        return model_or_checkpoint, False
-    raise ValueError(f"model_or_checkpoint must be a DepthCompletionSystem, a dmzoo model, a checkpoint "
-                     f"path or a pretrained tag, got {type(model_or_checkpoint).__name__}")
-
-
-def _on_device(network: nn.Module, device: str | torch.device | None) -> nn.Module:
-    """``network`` if it is on ``device`` (or no device is asked), else a copy moved there.
-
-    The caller's model is never moved, so a failure on the target device cannot strand its weights.
-    """
-    current = next(network.parameters()).device
-    if device is None or torch.device(device) == current:
-        return network
-    target = torch.device(device)
-    if target.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {str(device)!r} is not available (no CUDA GPU is visible to torch); "
-                         "use device='cpu'")
-    return copy.deepcopy(network).to(target)
-
-
-def _depth_in_metres(depth: np.ndarray, depth_scale: float | None, invalid_value: int | None) -> np.ndarray:
-    """Float depth as metres (or divided by ``depth_scale``); integer depth needs ``depth_scale``."""
-    if not isinstance(depth, np.ndarray) or not np.issubdtype(depth.dtype, np.number):
-        raise ValueError(f"depth must be an H x W numpy array of metres (0 = missing), got "
-                         f"{getattr(depth, 'dtype', type(depth).__name__)}")
-    if depth_scale is not None and not depth_scale > 0:
-        raise ValueError(f"depth_scale must be positive (stored units per metre), got {depth_scale}")
-    if np.issubdtype(depth.dtype, np.integer):
-        if depth_scale is None:
-            raise ValueError(f"depth is {depth.dtype}, i.e. in sensor units, not metres: pass depth_scale, "
-                             "the units per metre (e.g. depth_scale=1000 for uint16 millimetres)")
-        metres = depth.astype(np.float32) / np.float32(depth_scale)
-        if invalid_value is not None:
-            metres[depth == invalid_value] = 0.0
-        return metres
-    return depth if depth_scale is None else (depth / depth_scale).astype(np.float32)
-
-
-def _check_frame(rgb: np.ndarray, depth: np.ndarray) -> None:
-    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        raise ValueError(f"rgb must be an H x W x 3 uint8 numpy array, got "
-                         f"{getattr(rgb, 'shape', None)} {getattr(rgb, 'dtype', type(rgb).__name__)}; "
-                         "convert with np.asarray(image.convert('RGB'))")
-    if not isinstance(depth, np.ndarray) or depth.ndim != 2:
-        raise ValueError(f"depth must be an H x W numpy array of metres (0 = missing), got shape "
-                         f"{getattr(depth, 'shape', None)}; squeeze a channel axis with depth[..., 0]")
-    if depth.shape != rgb.shape[:2]:
-        raise ValueError(f"depth is {depth.shape} (H, W) but rgb is {rgb.shape[:2]}; register and resize "
-                         "them to one grid (depth with nearest-neighbour interpolation)")
-    finite = np.isfinite(depth)
-    if not finite.all():
-        raise ValueError(f"depth has {int((~finite).sum())} NaN/inf values; mark missing readings with 0, "
-                         "e.g. np.nan_to_num(depth, nan=0.0, posinf=0.0)")
-    if (depth < 0).any():
-        raise ValueError("depth has negative values; depth must be metres >= 0 (0 = missing)")
-
-
-def _prepared_depth(rgb: np.ndarray, depth: np.ndarray, depth_scale: float | None, invalid_value: int | None,
-                    depth_range: tuple[float, float] | None) -> np.ndarray:
-    """The frame's depth in metres, float32, once the frame and its depth units are checked."""
-    depth = _depth_in_metres(depth, depth_scale, invalid_value)
-    _check_frame(rgb, depth)
-    check_depth_plausible(depth, "depth", depth_range)
-    return np.ascontiguousarray(depth, dtype=np.float32)
-
-
-def _checked_prediction(completed: np.ndarray) -> np.ndarray:
-    """``completed`` (metres), after checking that every value is finite."""
-    bad = int((~np.isfinite(completed)).sum())
-    if bad:
-        raise ValueError(f"the model predicted {bad} non-finite depth values (NaN or inf) of {completed.size}; its "
-                         "weights are probably corrupt: check the checkpoint, or retrain")
-    return completed
-
-
-@torch.no_grad()
 def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrCheckpoint,
              device: str | torch.device | None = None, align_median: bool | None = None,
              depth_scale: float | None = None, invalid_value: int | None = UINT16_INVALID,
@@ -184,11 +85,16 @@ def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrChe
              ) -> np.ndarray:
     """Complete one frame: ``rgb`` (H, W, 3) uint8 and sensor ``depth`` (H, W) metres -> (H, W) float32 metres.
 
+    What :meth:`~dmzoo.runtimes.CompletionSession.complete` of a session for the model does
+    (:func:`~dmzoo.runtimes.session_for`: a file's session is made once per process).
+
     Args:
         rgb, depth: the frame; depth 0 marks missing readings.
-        model_or_checkpoint: a ``DepthCompletionSystem``, a zoo model, a checkpoint path (loaded
-            once per process) or a pretrained tag such as ``"dm_lrn_b4.mp3d"`` (downloaded once);
-            for many frames, a :class:`~dmzoo.runtimes.CompletionSession` skips the per-call set-up.
+        model_or_checkpoint: any model reference (:mod:`dmzoo.reference`): a
+            ``DepthCompletionSystem``, a zoo network, a registered name, a pretrained tag such as
+            ``"dm_lrn_b4.mp3d"`` (downloaded once), a ``.ckpt`` checkpoint or an exported
+            ``.onnx`` graph (files loaded once per process); for many frames, a
+            :class:`~dmzoo.runtimes.CompletionSession` skips the per-call set-up.
         device: where to run (default: the model's device). A model elsewhere is copied there;
             the caller's model is not moved.
         align_median: median-align the prediction to the sensor; default: the module's setting
@@ -202,29 +108,12 @@ def complete(rgb: np.ndarray, depth: np.ndarray, model_or_checkpoint: ModelOrChe
             :mod:`dmzoo.runtimes`: the exported graph for a checkpoint on the CPU, else PyTorch).
 
     Raises:
+        ModelReferenceError: a reference that names no usable model (one line; see :mod:`dmzoo.reference`).
         ValueError: bad arrays, no valid depth, implausible depth units, or a non-finite
             prediction (the model's weights are corrupt).
     """
-    depth = _prepared_depth(rgb, depth, depth_scale, invalid_value, depth_range)
-    if isinstance(model_or_checkpoint, str) and not Path(model_or_checkpoint).is_file() \
-            and model_or_checkpoint in PRETRAINED:
-        model_or_checkpoint = load_module(model_or_checkpoint)  # a tag: its trained weights, on PyTorch
-    if not isinstance(model_or_checkpoint, nn.Module) or resolve_runtime(runtime, from_file=False) != "torch":
-        return session_for(model_or_checkpoint, runtime, align_median, device).complete(rgb, depth, depth_range=None)
-    network, aligned = _as_network(model_or_checkpoint)
-    if align_median is None:
-        align_median = aligned
-    network = _on_device(network, device)
-    target = next(network.parameters()).device
-    was_training = network.training
-    network.eval()
-    rgb_t = rgb_to_tensor(rgb)[None].to(target)
-    depth_t = torch.from_numpy(depth)[None, None].to(target)
-    try:
-        result = network.predict(rgb_t, depth_t, align_median=align_median)
-    finally:
-        network.train(was_training)
-    return _checked_prediction(result[0, 0].float().cpu().numpy())
+    return session_for(model_or_checkpoint, runtime, align_median, device).complete(
+        rgb, depth, depth_scale, invalid_value, depth_range)
 
 
 def write_depth_png(path: str | os.PathLike, depth: np.ndarray, png_scale: float = 1000.0) -> Path:

@@ -44,10 +44,14 @@ import torch
 from torch import nn
 
 from dmzoo.atomic import atomic_paths
+from dmzoo.data.base import rgb_to_tensor
 from dmzoo.data.io import PLAUSIBLE_DEPTH_M, UINT16_INVALID
+from dmzoo.frames import checked_prediction, prepared_depth
+from dmzoo.models.hub import ForeignDepthNet
+from dmzoo.reference import ModelLike, load_network, parse_reference
 
 __all__ = ["AUTO_ORDER", "GRAPH_REVISION", "RUNTIMES", "CompletionSession", "cached_onnx", "installed_runtimes",
-           "quantize_int8", "resolve_runtime"]
+           "quantize_int8", "resolve_runtime", "session_for"]
 
 log = logging.getLogger(__name__)
 
@@ -433,12 +437,28 @@ def _float32_array(values: np.ndarray | torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(values.numpy() if isinstance(values, torch.Tensor) else values, np.float32)
 
 
+def _on_device(network: nn.Module, device: str | torch.device | None) -> nn.Module:
+    """``network`` if it is on ``device`` (or no device is asked), else a copy moved there.
+
+    The caller's model is never moved, so a failure on the target device cannot strand its weights.
+    """
+    current = next(network.parameters()).device
+    if device is None or torch.device(device) == current:
+        return network
+    target = torch.device(device)
+    if target.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {str(device)!r} is not available (no CUDA GPU is visible to torch); "
+                         "use device='cpu'")
+    return copy.deepcopy(network).to(target)
+
+
 class CompletionSession:
     """One model loaded on one runtime, for completing frame after frame.
 
     Args:
-        model_or_checkpoint: a checkpoint file, an exported ``.onnx`` file (run as is: its median
-            alignment is part of the graph), a ``DepthCompletionSystem`` or a zoo network.
+        model_or_checkpoint: any model reference (:mod:`dmzoo.reference`): a ``.ckpt``
+            checkpoint, an exported ``.onnx`` file (run as is: its median alignment is part of
+            the graph), a registered name, a pretrained tag, a ``DepthCompletionSystem`` or a zoo network.
         runtime: ``auto`` (see the module doc), ``torch``, ``onnxruntime`` or ``openvino``.
         align_median: median-align the prediction to the sensor; default: the module's setting
             (``False`` for a bare network).
@@ -452,36 +472,36 @@ class CompletionSession:
     ``session(rgb, depth)`` completes a batch of arrays; :meth:`complete` one camera frame.
     ``runtime`` is the runtime it resolved to, ``align_median`` its alignment (None for an
     exported file, whose graph has it built in), ``onnx_path`` the graph an exported runtime runs.
+    Only a checkpoint file is a model "from a file" for ``auto``: a name or a tag runs on PyTorch
+    unless ``runtime`` names an exported one (its graph is then cached by the weights' hash).
     """
 
-    def __init__(self, model_or_checkpoint: Any, runtime: Runtime | None = None, align_median: bool | None = None,
-                 device: str | torch.device | None = None, cache_dir: str | os.PathLike | None = None,
-                 specialise: bool = True) -> None:
-        from dmzoo.inference import _as_network, _on_device
-        from dmzoo.models.hub import ForeignDepthNet
-
-        is_file = isinstance(model_or_checkpoint, (str, os.PathLike))
-        if is_file and Path(model_or_checkpoint).suffix == ".onnx":
+    def __init__(self, model_or_checkpoint: ModelLike, runtime: Runtime | None = None,
+                 align_median: bool | None = None, device: str | torch.device | None = None,
+                 cache_dir: str | os.PathLike | None = None, specialise: bool = True) -> None:
+        reference = parse_reference(model_or_checkpoint)
+        if reference.kind == "graph":
             if align_median is not None:
-                raise ValueError(f"{os.fspath(model_or_checkpoint)}: an exported graph has its median alignment built "
-                                 "in; drop align_median, or pass the checkpoint to export another")
+                raise ValueError(f"{reference.label}: an exported graph has its median alignment built in; drop "
+                                 "align_median, or pass the checkpoint to export another")
             self.runtime = resolve_runtime(runtime, device=device)
             if self.runtime == "torch":
-                raise ValueError(f"{os.fspath(model_or_checkpoint)} is an ONNX graph: run it with runtime="
-                                 "'onnxruntime' or 'openvino', or pass its checkpoint to run PyTorch")
-            self.onnx_path, self.network, self.align_median = Path(model_or_checkpoint), None, None
+                raise ValueError(f"{reference.label} is an ONNX graph: run it with runtime='onnxruntime' or "
+                                 "'openvino', or pass its checkpoint to run PyTorch")
+            self.onnx_path, self.network, self.align_median = reference.path, None, None
         else:
-            network, aligned = _as_network(model_or_checkpoint)
+            network, aligned = load_network(reference)
             self.align_median = aligned if align_median is None else bool(align_median)
-            self.runtime = resolve_runtime(runtime, from_file=is_file, device=device,
+            from_file = reference.kind == "checkpoint"
+            self.runtime = resolve_runtime(runtime, from_file=from_file, device=device,
                                            exportable=not isinstance(network, ForeignDepthNet))
             if self.runtime == "torch":
                 self.network = _on_device(network, device)
                 self.onnx_path = None
             else:
                 self.network = None
-                self.onnx_path = cached_onnx(network, self.align_median,
-                                             model_or_checkpoint if is_file else None, cache_dir)
+                self.onnx_path = cached_onnx(network, self.align_median, reference.path if from_file else None,
+                                             cache_dir)
         if self.onnx_path is not None:
             engine = _OnnxRuntimeEngine if self.runtime == "onnxruntime" else _OpenVinoEngine
             self._engine = engine(self.onnx_path)
@@ -522,30 +542,30 @@ class CompletionSession:
     def complete(self, rgb: np.ndarray, depth: np.ndarray, depth_scale: float | None = None,
                  invalid_value: int | None = UINT16_INVALID,
                  depth_range: tuple[float, float] | None = PLAUSIBLE_DEPTH_M) -> np.ndarray:
-        """One frame, as :func:`dmzoo.inference.complete` takes and returns it (same checks)."""
-        from dmzoo.data.base import rgb_to_tensor
-        from dmzoo.inference import _checked_prediction, _prepared_depth
-
-        depth = _prepared_depth(rgb, depth, depth_scale, invalid_value, depth_range)
-        return _checked_prediction(self(rgb_to_tensor(rgb)[None], depth[None, None]))[0, 0]
+        """One camera frame, as :func:`dmzoo.inference.complete` takes and returns it: checked once
+        (:func:`~dmzoo.frames.prepared_depth`), completed, and its completion checked."""
+        depth = prepared_depth(rgb, depth, depth_scale, invalid_value, depth_range)
+        return checked_prediction(self(rgb_to_tensor(rgb)[None], depth[None, None]))[0, 0]
 
 
 @lru_cache(maxsize=4)
 def _session_of_file(path: str, modified: int, size: int, runtime: str, align_median: bool | None,
                      device: str | None) -> CompletionSession:
-    """A session per checkpoint file (and its modification time): repeated calls load it once."""
-    return CompletionSession(path, runtime, align_median, device)
+    """A session per model file (and its modification time): repeated calls load it once."""
+    return CompletionSession(path, runtime or None, align_median, device)
 
 
-def session_for(model_or_checkpoint: Any, runtime: Runtime | None, align_median: bool | None,
-                device: str | torch.device | None) -> CompletionSession:
-    """A session for ``dmzoo.complete``: files are loaded once per process, networks each call."""
-    if isinstance(model_or_checkpoint, (str, os.PathLike)) and Path(model_or_checkpoint).is_file():
-        path = Path(model_or_checkpoint).resolve()
-        stat = path.stat()
-        return _session_of_file(os.fspath(path), stat.st_mtime_ns, stat.st_size, runtime or "", align_median,
-                                None if device is None else str(device))
-    return CompletionSession(model_or_checkpoint, runtime, align_median, device)
+def session_for(model_or_checkpoint: ModelLike, runtime: Runtime | None = None, align_median: bool | None = None,
+                device: str | torch.device | None = None) -> CompletionSession:
+    """A session for ``dmzoo.complete``: a checkpoint or graph file is loaded once per process, any
+    other reference at each call."""
+    reference = parse_reference(model_or_checkpoint)
+    if reference.path is None:
+        return CompletionSession(reference, runtime, align_median, device)
+    path = reference.path.resolve()
+    stat = path.stat()
+    return _session_of_file(os.fspath(path), stat.st_mtime_ns, stat.st_size, runtime or "", align_median,
+                            None if device is None else str(device))
 
 
 # ------------------------------------------------------------------------------------- int8

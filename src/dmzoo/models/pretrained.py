@@ -31,6 +31,11 @@ IMAGENET_FILES = {0: "efficientnet-b0-355c32eb.pth", 1: "efficientnet-b1-f195106
                   4: "efficientnet-b4-6ed6700e.pth"}
 
 
+class DownloadError(RuntimeError):
+    """Trained weights that could not be fetched (offline, refused, or not what was asked for); the
+    message names the source (a URL or a hub id) and how to pass a file fetched by other means."""
+
+
 @dataclass(frozen=True)
 class PretrainedTag:
     """One released checkpoint: its file, what it was trained on and with which loss."""
@@ -102,13 +107,13 @@ def checked_download(target: Path, source: str, fetch: Callable[[Path], object],
         try:
             fetch(temporary)
         except Exception as error:  # urllib and gdown raise several unrelated types when offline
-            raise RuntimeError(f"could not download {what} from {source} ({type(error).__name__}: {error}). "
+            raise DownloadError(f"could not download {what} from {source} ({type(error).__name__}: {error}). "
                                f"{local_way}") from error
         if verify is not None:
             try:
                 verify(temporary)
             except (CheckpointError, ValueError, OSError) as error:
-                raise RuntimeError(f"the file downloaded from {source} is not {expected or what}, so it was not "
+                raise DownloadError(f"the file downloaded from {source} is not {expected or what}, so it was not "
                                    f"cached ({error}). {local_way}") from error
     return target
 

@@ -42,6 +42,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from dmzoo.models.hub import ForeignDepthNet, HubTag, register_hub_tag
+from dmzoo.models.pretrained import DownloadError
 from dmzoo.models.registry import register_model
 
 __all__ = ["PATCH_SIZE", "PromptDA", "architecture_config"]
@@ -142,7 +143,7 @@ class PromptDA(ForeignDepthNet):
         try:
             return transformers.PromptDepthAnythingForDepthEstimation.from_pretrained(source)
         except OSError as error:
-            raise RuntimeError(
+            raise DownloadError(
                 f"could not load PromptDA weights {source!r} ({type(error).__name__}: {error}). Online, the "
                 f"authors' checkpoints are the hub ids {HUB_IDS['vits']!r} and {HUB_IDS['vitl']!r}. Offline, "
                 f"download one elsewhere (huggingface-cli download {HUB_IDS.get(self.variant, HUB_IDS['vits'])} "

@@ -4,9 +4,10 @@
     dmzoo recipe zoo_compare --data folder --root my_capture --layout stray \\
                              --models nearest_fill dm_lrn_b0 prompt_da_vits --out compare
 
-Each model is a registered name (its first pretrained tag is loaded: ``dm_lrn_b0`` is
-``dm_lrn_b0.mp3d``, ``prompt_da_vits`` is ``prompt_da_vits.hf``, ``msg_chn`` is ``msg_chn.kitti``),
-a pretrained tag, a dmzoo checkpoint file (median-aligned if it was trained so), ``MODEL=FILE``
+Each model is a model reference (:mod:`dmzoo.reference`) in which a registered name stands for its
+first pretrained tag (``dm_lrn_b0`` is ``dm_lrn_b0.mp3d``, ``prompt_da_vits`` is
+``prompt_da_vits.hf``, ``msg_chn`` is ``msg_chn.kitti``): a pretrained tag, a dmzoo checkpoint
+file (median-aligned if it was trained so), ``MODEL=FILE``
 (a release file of another project, e.g. ``van_gansbeke2019=model_best_epoch.pth.tar``, read as
 ``create_model(MODEL, checkpoint_path=FILE)``) or ``nearest_fill`` (the classical baseline).
 Every model completes the same frames of the DataModule's test split, batch 1, in eval mode.
@@ -95,10 +96,11 @@ def load_frames(datamodule, max_frames: int | None = None) -> tuple[list[Frame],
 
 
 def resolve_model(spec: str, device: str | torch.device = "cpu") -> Candidate:
-    """A :class:`Candidate` from a model name, pretrained tag, checkpoint file, ``MODEL=FILE`` or ``nearest_fill``."""
+    """A :class:`Candidate` from ``nearest_fill``, ``MODEL=FILE``, or a model reference
+    (:mod:`dmzoo.reference`) in which a registered name stands for its first pretrained tag."""
     import dmzoo
     from dmzoo.baselines import nearest_fill
-    from dmzoo.ops import align_median_log_depth
+    from dmzoo.reference import ModelReferenceError, load_system, parse_reference
 
     if spec == "nearest_fill":
         return Candidate(spec, lambda rgb, depth: nearest_fill(depth), 0)
@@ -108,30 +110,23 @@ def resolve_model(spec: str, device: str | torch.device = "cpu") -> Candidate:
             raise ValueError(f"--models {spec!r}: {model!r} is not a model; models: {', '.join(dmzoo.list_models())}")
         network = dmzoo.create_model(model, checkpoint_path=release_file).to(device).eval()
         aligned, label = False, f"{model} ({Path(release_file).name})"
-    elif Path(spec).is_file():
-        from dmzoo.inference import load_module
-
-        module = load_module(spec, map_location=device)
-        network, aligned = module.model, bool(module.hparams.align_median)
-        label = f"{Path(spec).name} ({module.hparams.model})"
     else:
-        name = spec
-        if "." not in spec:
+        try:
+            reference = parse_reference(spec)
+        except ModelReferenceError as error:
+            raise ModelReferenceError(f"--models {spec!r}: {error}; or nearest_fill, or MODEL=FILE") from error
+        if reference.kind == "name":
             tags = dmzoo.list_models(f"{spec}.*", pretrained=True)
-            if spec not in dmzoo.list_models():
-                raise ValueError(f"--models {spec!r} is neither a checkpoint file, nearest_fill nor a model; "
-                                 f"models: {', '.join(dmzoo.list_models())}")
             if not tags:
                 raise ValueError(f"--models {spec!r} has no trained weights to compare; pass a pretrained tag "
                                  "or a checkpoint file of it")
-            name = tags[0]
-        network, aligned, label = dmzoo.create_model(name, pretrained=True).to(device).eval(), False, name
+            reference = parse_reference(tags[0])
+        system = load_system(reference.require_torch("zoo_compare"), map_location=device)
+        network, aligned = system.model, bool(system.hparams.align_median)
+        label = f"{reference.path.name} ({system.hparams.model})" if reference.path else reference.label
 
     def complete(rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        log_depth = network(rgb.to(device), depth.to(device))
-        if aligned:
-            log_depth = align_median_log_depth(log_depth, depth.to(device))
-        return log_depth.exp().float().cpu()
+        return network.predict(rgb.to(device), depth.to(device), align_median=aligned).float().cpu()
 
     return Candidate(label, complete, sum(p.numel() for p in network.parameters()), network)
 
