@@ -4,11 +4,9 @@ The equality of several processes with one is in test_ddp_training.py (slow: it 
 """
 from types import SimpleNamespace
 
-import lightning as L
 import pytest
 import torch
 import torch.distributed as dist
-import torch.nn.functional as F
 from torch import nn
 
 from dmzoo import DepthCompletionSystem

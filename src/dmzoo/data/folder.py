@@ -32,7 +32,7 @@ from dmzoo.data.layouts import LAYOUTS, CaptureSource, open_capture, split_captu
 from dmzoo.data.layouts.base import Grid
 from dmzoo.data.layouts.folder import FolderSource
 from dmzoo.data.registry import register_datamodule
-from dmzoo.data.sources import Discovery, PairedFileSource, PairedFrame, Problem
+from dmzoo.data.sources import Discovery
 
 
 @register_datamodule("folder")

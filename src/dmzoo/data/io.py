@@ -15,7 +15,7 @@ import tokenize
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO, Literal
+from typing import Literal
 
 import cv2
 import numpy as np
