@@ -214,13 +214,16 @@ def test_training_prints_no_notice_that_does_not_concern_the_user(tmp_path, capf
 
 
 def test_model_tag_stands_for_the_pretrained_model_in_every_lightning_command(planted_cache):
-    from dmzoo.cli import DmzooCLI, resolve_model_tags
+    from dmzoo.cli import DmzooCLI, resolve_model_references
 
-    assert resolve_model_tags(["test", "--config", "x.yaml", "--model", "dm_lrn_b0.mp3d", "--model=lrn_b4.mp3d"]) == [
+    assert resolve_model_references(["test", "--config", "x.yaml", "--model", "dm_lrn_b0.mp3d",
+                                     "--model=lrn_b4.mp3d", "--model", "lrn_b0"]) == [
         "test", "--config", "x.yaml", "--model.model", "dm_lrn_b0.mp3d", "--model.pretrained", "true",
-        "--model.model", "lrn_b4.mp3d", "--model.pretrained", "true"]
-    assert resolve_model_tags(["--model", "dmzoo.module.DepthCompletionSystem"]) == [
-        "--model", "dmzoo.module.DepthCompletionSystem"]  # a class path stays one
+        "--model.model", "lrn_b4.mp3d", "--model.pretrained", "true", "--model.model", "lrn_b0"]
+    for lightnings in ("dmzoo.module.DepthCompletionSystem", "DepthCompletionSystem", "model.yaml"):
+        assert resolve_model_references(["--model", lightnings]) == ["--model", lightnings]  # LightningCLI's own
+    with pytest.raises(ValueError, match=r"^unknown model 'dm_lrn_b9'.*did you mean"):
+        resolve_model_references(["--model", "dm_lrn_b9"])
     cli = DmzooCLI(args=["--config", SAMPLE, "--model", "dm_lrn_b0.mp3d", "--trainer.logger", "false"], run=False)
     reference = dmzoo.create_model("dm_lrn_b0", checkpoint_path=planted_cache).state_dict()
     assert cli.model.hparams.model == "dm_lrn_b0.mp3d"

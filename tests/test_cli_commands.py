@@ -88,10 +88,13 @@ def _model_command(command, tmp_path, reference):
     if command == "stream":
         capture = captures.write_tum(tmp_path, frames=1)
         return ["stream", "--model", reference, "--playback", str(capture.root), "--layout", "tum", "--no-realtime"]
-    return ["export", "--model", reference, "--output", str(tmp_path / "model.onnx")]
+    if command == "export":
+        return ["export", "--model", reference, "--output", str(tmp_path / "model.onnx")]
+    return [command, "--config", SAMPLE, "--model", reference, "--trainer.logger", "false",
+            "--trainer.default_root_dir", str(tmp_path)]
 
 
-@pytest.mark.parametrize("command", ["complete", "stream", "export"])
+@pytest.mark.parametrize("command", ["complete", "stream", "export", "fit", "validate", "test"])
 @pytest.mark.parametrize("kind", ["missing file", "unknown name", "offline tag"])
 def test_a_model_reference_that_does_not_load_is_one_line_with_status_2(command, kind, tmp_path, planted_cache,
                                                                        capsys):
@@ -101,6 +104,24 @@ def test_a_model_reference_that_does_not_load_is_one_line_with_status_2(command,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith(f"dmzoo {command}: error: "), err
     assert (pretrained_info(reference).url if kind == "offline tag" else reference) in err
+
+
+def test_fit_validate_and_test_take_a_checkpoint_as_their_model(random_b0_checkpoint):
+    """``--model FILE.ckpt`` starts the system from the checkpoint's model and weights."""
+    import torch
+
+    from dmzoo.checkpoint_io import read_lightning_checkpoint
+
+    saved = read_lightning_checkpoint(random_b0_checkpoint)["state_dict"]
+    built = lightning_cli.DmzooCLI(args=["--config", SAMPLE, "--model", str(random_b0_checkpoint),
+                                         "--trainer.logger", "false"], run=False)
+    state = built.model.state_dict()
+    assert built.model.hparams.model == "dm_lrn_b0" and built.model.hparams.init_weights == str(random_b0_checkpoint)
+    assert all(torch.equal(state[key], value) for key, value in saved.items())
+    for subcommand in ("fit", "validate", "test"):  # every subcommand reads --model the same way
+        assert lightning_cli.resolve_model_references([subcommand, "--model", str(random_b0_checkpoint)]) == [
+            subcommand, "--model.model", "dm_lrn_b0", "--model.init_weights", str(random_b0_checkpoint),
+            "--model.align_median", "false"]
 
 
 # ----------------------------------------------------------------------------- Lightning's banner

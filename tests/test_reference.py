@@ -428,3 +428,11 @@ def test_lightning_arguments_of_a_checkpoint_build_its_model(tmp_path):
     state = built.model.state_dict()
     assert all(torch.equal(value, state[key]) for key, value in saved.model.state_dict().items())
 
+
+
+def test_the_system_takes_names_and_tags_and_says_how_to_start_from_a_file(random_b0_checkpoint):
+    """A file as ``model`` would be stored in the saved settings and needed again at every load."""
+    for path in (random_b0_checkpoint, random_b0_checkpoint.with_suffix(".onnx")):
+        with pytest.raises(ValueError, match=r"^model takes a registered name or a pretrained tag, and .* is a "
+                                             r"file: start from a checkpoint's weights with init_weights=FILE"):
+            DepthCompletionSystem(model=str(path))

@@ -28,15 +28,16 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from dmzoo.checkpoint_io import CheckpointError, newest_intact_checkpoint, read_lightning_checkpoint
 from dmzoo.data.io import require_dir
 from dmzoo.data.registry import datamodule_class_paths
+from dmzoo.deprecation import renamed
 from dmzoo.distributed import GlobalBatch, with_sync_batchnorm
-from dmzoo.models import list_models
 from dmzoo.module import DepthCompletionSystem
 from dmzoo.plugins import SafeCheckpointIO
 from dmzoo.precision import default_precision
 from dmzoo.recipes import config_path
+from dmzoo.reference import lightning_arguments
 
 __all__ = ["BANNER_LINES", "DATAMODULES", "DmzooArgumentParser", "DmzooCLI", "quiet_lightning_notices",
-           "resolve_config_names", "resolve_model_tags", "user_error"]
+           "resolve_config_names", "resolve_model_references", "user_error"]
 
 #: The dmzoo DataModules, by the short name ``dmzoo verify-data`` uses.
 DATAMODULES: dict[str, str] = datamodule_class_paths()
@@ -119,7 +120,7 @@ class DmzooCLI(LightningCLI):
             self._command_line: list[str] = []
             self.config = parser.parse_object(args)
         else:
-            self._command_line = resolve_model_tags(resolve_config_names(sys.argv[1:] if args is None else args))
+            self._command_line = resolve_model_references(resolve_config_names(sys.argv[1:] if args is None else args))
             self.config = parser.parse_args(self._command_line)
         self._take_checkpoint_settings(parser)
 
@@ -202,22 +203,29 @@ def resolve_config_names(args: Sequence[str]) -> list[str]:
     return resolved
 
 
-def resolve_model_tags(args: Sequence[str]) -> list[str]:
-    """``args`` with each ``--model TAG`` (a pretrained tag) as ``--model.model TAG --model.pretrained true``."""
-    tags = set(list_models(pretrained=True))
+#: What ``--model VALUE`` may also be for LightningCLI (``DepthCompletionSystem``, a class path, a
+#: config file): a value written in capitals or naming a config file is not a model reference.
+_NOT_A_REFERENCE = re.compile(r".*[A-Z].*|.*\.(ya?ml|json)")
+
+
+def resolve_model_references(args: Sequence[str]) -> list[str]:
+    """``args`` with each ``--model REFERENCE`` (a registered name, a pretrained tag or a ``.ckpt``
+    file; :func:`dmzoo.reference.lightning_arguments`) as the ``--model.*`` arguments it stands for;
+    a class path or a config file after ``--model`` stays LightningCLI's."""
     resolved: list[str] = []
     index = 0
     while index < len(args):
         arg, value = args[index], None
-        if arg == "--model" and index + 1 < len(args) and args[index + 1] in tags:
-            value, index = args[index + 1], index + 2
-        elif arg.startswith("--model=") and arg.removeprefix("--model=") in tags:
-            value, index = arg.removeprefix("--model="), index + 1
-        else:
+        if arg == "--model" and index + 1 < len(args):
+            value, step = args[index + 1], 2
+        elif arg.startswith("--model="):
+            value, step = arg.removeprefix("--model="), 1
+        if value is None or _NOT_A_REFERENCE.fullmatch(value):
             resolved.append(arg)
             index += 1
             continue
-        resolved += ["--model.model", value, "--model.pretrained", "true"]
+        resolved += lightning_arguments(value)
+        index += step
     return resolved
 
 
@@ -299,3 +307,7 @@ def quiet_lightning_notices(verbose: bool = False) -> None:
             logger.removeFilter(_DROP_BANNER)
         else:
             logger.addFilter(_DROP_BANNER)
+
+
+# The old name, still importable with a DeprecationWarning.
+__getattr__ = renamed(__name__, globals(), {"resolve_model_tags": "resolve_model_references"})

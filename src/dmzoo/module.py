@@ -6,6 +6,7 @@ checkpoints and configs whose ``class_path`` is ``dmzoo.module.DepthCompletionMo
 from __future__ import annotations
 
 import functools
+import os
 import warnings
 from collections.abc import Iterable, Mapping
 from contextlib import nullcontext
@@ -60,7 +61,12 @@ class CheckedLossSpec(str):
 
 
 def check_model_name(value: object) -> str:
-    """Return ``value`` if it names a registered model or pretrained tag, else raise listing them."""
+    """Return ``value`` if it names a registered model or pretrained tag, else raise listing them
+    (a checkpoint or graph file says how to start from its weights instead)."""
+    if isinstance(value, (str, Path)) and Path(value).suffix in (".ckpt", ".onnx"):
+        raise ValueError(f"model takes a registered name or a pretrained tag, and {os.fspath(value)!r} is a file: "
+                         "start from a checkpoint's weights with init_weights=FILE (dmzoo fit --model FILE), or "
+                         "load the trained system with dmzoo.reference.load_system(FILE)")
     if not isinstance(value, str) or value not in list_models() + list_models(pretrained=True):
         raise ValueError(f"unknown model {value!r}; valid choices: {', '.join(list_models())}, "
                          f"or a pretrained tag: {', '.join(list_models(pretrained=True))}")
@@ -196,6 +202,7 @@ class DepthCompletionSystem(L.LightningModule):
                  lr_schedule: Literal["plateau", "step", "multistep"] | None = None,
                  lr_schedule_kwargs: Mapping[str, Any] | None = None) -> None:
         super().__init__()
+        check_model_name(model)
         if optimizer not in OPTIMIZERS:
             raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {sorted(OPTIMIZERS)} "
                              "(the paper uses 'adam')")

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 __all__ = ["COMMANDS", "Command", "DmzooArgumentParser", "DmzooCLI", "main", "print_help", "resolve_config_names",
-           "resolve_model_tags"]
+           "resolve_model_references"]
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,8 @@ COMMANDS: tuple[Command, ...] = (
 )
 HELP_WIDTH = 100
 #: Names of :mod:`dmzoo.lightning_cli` that import from here, on first use (Lightning is slow to import).
-_LIGHTNING_NAMES = ("DmzooArgumentParser", "DmzooCLI", "resolve_config_names", "resolve_model_tags")
+_LIGHTNING_NAMES = ("DmzooArgumentParser", "DmzooCLI", "resolve_config_names", "resolve_model_references",
+                    "resolve_model_tags")
 
 
 def __getattr__(name: str) -> Any:
