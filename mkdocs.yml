@@ -57,10 +57,12 @@ nav:
   - Benchmarks: benchmarks.md
   - Development: development.md
   - API reference:
+      - dmzoo.reference: api/reference.md
       - dmzoo.models: api/models.md
       - dmzoo.module: api/module.md
       - dmzoo.inference: api/inference.md
       - dmzoo.runtimes: api/runtimes.md
+      - dmzoo.frames: api/frames.md
       - dmzoo.export: api/export.md
       - dmzoo.data: api/data.md
       - dmzoo.data.layouts: api/layouts.md
@@ -70,6 +72,7 @@ nav:
       - dmzoo.callbacks: api/callbacks.md
       - dmzoo.distributed: api/distributed.md
       - dmzoo.precision: api/precision.md
+      - dmzoo.cli: api/cli.md
 
 validation:
   omitted_files: warn
