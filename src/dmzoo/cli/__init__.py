@@ -44,7 +44,7 @@ COMMANDS: tuple[Command, ...] = (
             "dmzoo.cli.train:fit"),
     Command("validate", TRAIN, "evaluate a checkpoint on a config's validation split: --config FILE --ckpt_path CKPT",
             "dmzoo.cli.train:validate"),
-    Command("test", TRAIN, "evaluate on a config's test split: --ckpt_path CKPT, or --model TAG for trained weights",
+    Command("test", TRAIN, "evaluate on a config's test split: --ckpt_path CKPT, or --model REF (a tag, a .ckpt)",
             "dmzoo.cli.train:test"),
     Command("predict", TRAIN, "Lightning's predict on a config's DataModule: --config FILE --ckpt_path CKPT",
             "dmzoo.cli.train:predict"),

@@ -40,6 +40,8 @@ input to the example's grid. Export one file per input size.
 """
 from __future__ import annotations
 
+import logging
+
 import math
 import os
 import warnings
@@ -167,9 +169,21 @@ class PromptDA(ForeignDepthNet):
                 init_decoder(self.net)
 
     def _from_pretrained(self, transformers, source: str) -> nn.Module:
-        """``from_pretrained`` of a hub id or folder; an unreachable hub names the offline way."""
+        """``from_pretrained`` of a hub id or folder; an unreachable hub names the offline way.
+
+        The hub's cache is tried first, without the network. Online, huggingface_hub's retry
+        warnings are held back: a hub it cannot reach is this one error, not one line per retry.
+        """
+        model = transformers.PromptDepthAnythingForDepthEstimation
         try:
-            return transformers.PromptDepthAnythingForDepthEstimation.from_pretrained(source)
+            return model.from_pretrained(source, local_files_only=True)
+        except OSError:
+            pass
+        retries = logging.getLogger("huggingface_hub.utils._http")
+        level = retries.level
+        retries.setLevel(logging.ERROR)
+        try:
+            return model.from_pretrained(source)
         except OSError as error:
             raise DownloadError(
                 f"could not load PromptDA weights {source!r} ({type(error).__name__}: {error}). Online, the "
@@ -177,6 +191,8 @@ class PromptDA(ForeignDepthNet):
                 f"download one elsewhere (huggingface-cli download {HUB_IDS.get(self.variant, HUB_IDS['vits'])} "
                 "--local-dir promptda) and pass the folder, or its model.safetensors file: "
                 f"dmzoo.create_model('prompt_da_{self.variant}', pretrained='promptda')") from error
+        finally:
+            retries.setLevel(level)
 
     def _load_file(self, transformers, architecture: Any, path: Path) -> nn.Module:
         """The ``architecture`` with the weights of a file (safetensors, or a state dict read weights-only).
