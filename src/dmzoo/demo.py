@@ -128,7 +128,9 @@ def default_trained_module(tag: str | None = None) -> DepthCompletionSystem | No
     try:
         return load_module(tag)
     except RuntimeError as error:  # the download failed, or gave no usable file
-        cause = error.__cause__ or error
+        cause = error
+        while cause.__cause__ is not None:  # the network's own error, under the download's
+            cause = cause.__cause__
         reason = f"{type(cause).__name__}: {str(cause).splitlines()[0]}" if str(cause) else type(cause).__name__
         print(f"The trained {tag} weights cannot be had here ({reason}); training from scratch instead "
               f"(--checkpoint FILE shows a release file you have).", flush=True)
