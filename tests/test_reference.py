@@ -436,3 +436,11 @@ def test_the_system_takes_names_and_tags_and_says_how_to_start_from_a_file(rando
         with pytest.raises(ValueError, match=r"^model takes a registered name or a pretrained tag, and .* is a "
                                              r"file: start from a checkpoint's weights with init_weights=FILE"):
             DepthCompletionSystem(model=str(path))
+
+
+def test_a_registered_name_warns_that_its_weights_are_random():
+    with pytest.warns(UserWarning, match=r"^lrn_b0 is a registered name, so its weights are random; for trained "
+                                         r"weights pass a pretrained tag \(lrn_b0\.mp3d\) or a checkpoint$"):
+        load_system("lrn_b0")
+    with pytest.warns(UserWarning, match=r"dm_lrn_lite_b0 .* random; for trained weights pass a checkpoint of dmzoo fit$"):
+        load_system("dm_lrn_lite_b0")

@@ -27,13 +27,14 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 
 import torch
 
 from dmzoo.checkpoint_io import read_lightning_checkpoint
 from dmzoo.models.base import DepthCompletionNet
 from dmzoo.models.registry import (ModelDownloadError, ModelReference, ModelReferenceError, ReferenceKind,
-                                   parse_name_or_path)
+                                   list_models, parse_name_or_path)
 from dmzoo.module import DepthCompletionSystem
 
 __all__ = ["ModelDownloadError", "ModelLike", "ModelReference", "ModelReferenceError", "ReferenceKind",
@@ -74,6 +75,11 @@ def load_system(reference: ModelLike, map_location: str | torch.device = "cpu") 
                                   "take the network as it is with dmzoo.reference.load_network")
     if reference.kind == "checkpoint":
         return DepthCompletionSystem.load_from_checkpoint(reference.path, map_location=map_location).eval()
+    if reference.kind == "name":
+        tags = ", ".join(list_models(f"{reference.value}.*", pretrained=True))
+        trained = f"pass a pretrained tag ({tags}) or a checkpoint" if tags else "pass a checkpoint of dmzoo fit"
+        warnings.warn(f"{reference.value} is a registered name, so its weights are random; for trained weights "
+                      f"{trained}", UserWarning, stacklevel=2)
     return DepthCompletionSystem(model=reference.value, pretrained=reference.kind == "tag").to(map_location).eval()
 
 
