@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
 #: What a command reports in one line (exit status 2) instead of a traceback: a model reference
@@ -37,11 +36,13 @@ def add_session_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def session_model(reference: str) -> Any:
-    """What a :class:`~dmzoo.runtimes.CompletionSession` takes for ``--model REF``: a path as it is
-    (the session caches a checkpoint's export beside it), a name or a tag loaded as a module."""
-    from dmzoo.inference import load_module
+    """``--model REF`` resolved before any input is read, so a model that does not load is the first
+    error: a file stays its path (a session caches a checkpoint's export beside it), a name or a
+    tag is loaded (:func:`dmzoo.reference.load_system`)."""
+    from dmzoo.reference import load_system, parse_reference
 
-    return reference if Path(reference).exists() else load_module(reference)
+    parsed = parse_reference(reference)
+    return reference if parsed.kind in ("checkpoint", "graph") else load_system(parsed)
 
 
 def add_capture_arguments(parser: argparse.ArgumentParser) -> None:
