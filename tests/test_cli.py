@@ -220,7 +220,8 @@ def test_model_tag_stands_for_the_pretrained_model_in_every_lightning_command(pl
                                      "--model=lrn_b4.mp3d", "--model", "lrn_b0"]) == [
         "test", "--config", "x.yaml", "--model.model", "dm_lrn_b0.mp3d", "--model.pretrained", "true",
         "--model.model", "lrn_b4.mp3d", "--model.pretrained", "true", "--model.model", "lrn_b0"]
-    for lightnings in ("dmzoo.module.DepthCompletionSystem", "DepthCompletionSystem", "model.yaml"):
+    for lightnings in ("dmzoo.module.DepthCompletionSystem", "DepthCompletionSystem", "model.yaml",
+                       '{"init_args": {"model": "lrn_b0"}}', "init_args:\n  model: lrn_b0"):
         assert resolve_model_references(["--model", lightnings]) == ["--model", lightnings]  # LightningCLI's own
     with pytest.raises(ValueError, match=r"^unknown model 'dm_lrn_b9'.*did you mean"):
         resolve_model_references(["--model", "dm_lrn_b9"])

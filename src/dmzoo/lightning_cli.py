@@ -204,8 +204,9 @@ def resolve_config_names(args: Sequence[str]) -> list[str]:
 
 
 #: What ``--model VALUE`` may also be for LightningCLI (``DepthCompletionSystem``, a class path, a
-#: config file): a value written in capitals or naming a config file is not a model reference.
-_NOT_A_REFERENCE = re.compile(r".*[A-Z].*|.*\.(ya?ml|json)")
+#: config file or inline YAML/JSON): a value with capitals, braces or a colon, or naming a config
+#: file, is not a model reference.
+_NOT_A_REFERENCE = re.compile(r".*[A-Z{:].*|.*\.(ya?ml|json)", re.DOTALL)
 
 
 def resolve_model_references(args: Sequence[str]) -> list[str]:
