@@ -125,7 +125,7 @@ def _check_png_chunks(path: Path, handle: _BoundedFile) -> None:
     handle.seek(0)
 
 
-def _open_image(path: PathLike, data: bytes | None = None, max_pixels: int | None = None,
+def open_image(path: PathLike, data: bytes | None = None, max_pixels: int | None = None,
                 decode: bool = True) -> Image.Image:
     """Open and fully decode an image with Pillow, which (unlike OpenCV) reports truncation.
 
@@ -171,7 +171,7 @@ def read_rgb(path: PathLike) -> np.ndarray:
 
     Grey-scale and palette images are expanded to three channels; an alpha channel is dropped.
     """
-    image = _open_image(path)
+    image = open_image(path)
     if image.mode not in ("RGB", "L", "P", "RGBA", "LA", "CMYK", "YCbCr"):
         raise _fail(path, f"expected an 8-bit colour image, found Pillow mode {image.mode!r}",
                     "store colour as 8-bit RGB JPEG or PNG")
@@ -191,7 +191,7 @@ def read_depth_png(path: PathLike, scale: float, invalid_value: int | None = UIN
     """
     if scale <= 0:
         raise ValueError(f"depth scale must be positive (stored units per metre), got {scale}")
-    image = _open_image(path)
+    image = open_image(path)
     if image.mode in ("I;16", "I;16B", "I;16L"):
         values = np.asarray(image, dtype=np.uint16)
     elif image.mode == "I":

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from dmzoo.data.io import DataError, _open_image
+from dmzoo.data.io import DataError, open_image
 from dmzoo.data.layouts.base import CaptureSource, NativeFrame, pinhole
 from dmzoo.data.registration import PixelRays, register_color, register_depth
 from dmzoo.data.sources import Problem
@@ -672,7 +672,7 @@ def _decode_color(data: bytes, fourcc: str, size: tuple[int, int], where: str) -
 
     height, width = size
     if fourcc == "MJPG":
-        image = _open_image(where, data=data)
+        image = open_image(where, data=data)
         if image.size != (width, height):
             raise DataError(f"{where}: colour JPEG is {image.size[0]}x{image.size[1]} but the COLOR track is "
                             f"{width}x{height}; the recording is corrupt")

@@ -17,7 +17,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from dmzoo.data import sources
-from dmzoo.data.io import DataError, _open_image, check_sizes, require_dir, resize_rgb
+from dmzoo.data.io import DataError, open_image, check_sizes, require_dir, resize_rgb
 from dmzoo.data.registration import register_color, register_depth, resize_depth_nearest, scale_intrinsics
 from dmzoo.data.sources import FrameSource, Problem, RawSample
 from dmzoo.deprecation import renamed
@@ -233,7 +233,7 @@ def pinhole(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
 
 def read_confidence_png(path: Path) -> np.ndarray:
     """Read an 8-bit confidence PNG (ARKit levels 0 = low, 1 = medium, 2 = high) as uint8."""
-    image = _open_image(path)
+    image = open_image(path)
     if image.mode not in ("L", "P"):
         raise DataError(f"{os.fspath(path)}: expected an 8-bit single-channel confidence PNG (values 0, 1, 2), "
                         f"found Pillow mode {image.mode!r}")

@@ -32,7 +32,7 @@ from typing import Any, BinaryIO
 import cv2
 import numpy as np
 
-from dmzoo.data.io import DataError, _open_image, check_image_size, check_intrinsics
+from dmzoo.data.io import DataError, open_image, check_image_size, check_intrinsics
 from dmzoo.data.layouts.base import CaptureSource, NativeFrame
 from dmzoo.data.sources import Problem
 
@@ -193,7 +193,7 @@ class ScanNetSensSource(CaptureSource):
                 raise DataError(f"{where}: raw colour has {rgb.size} bytes, expected {expected}")
             rgb = rgb.reshape(*header.color_size, 3)
         else:
-            _open_image(where, data=color_data, max_pixels=self.max_pixels, decode=False)  # checks the size
+            open_image(where, data=color_data, max_pixels=self.max_pixels, decode=False)  # checks the size
             bgr = cv2.imdecode(np.frombuffer(color_data, np.uint8), cv2.IMREAD_COLOR)
             if bgr is None:
                 raise DataError(f"{where}: colour is not a readable {COLOR_COMPRESSION[header.color_compression]}")
