@@ -489,6 +489,13 @@ def test_folder_without_gt_trains_on_sensor_depth_as_target(tmp_path):
     assert np.all((depth == 0) | (depth == item["gt"][0].numpy())) and (depth == 0).mean() > 0.3
 
 
+def test_folder_layout_options_the_datamodule_sets_are_refused_by_name(tmp_path):
+    F.write_rgbd_folder(tmp_path, 2)
+    with pytest.raises(ValueError, match=r"^layout_options exact_sizes, stems: the DataModule sets these for the "
+                                         r"folder layout .*drop them from layout_options$"):
+        RGBDFolderDataModule(tmp_path, layout_options={"stems": ["frame_0000"], "exact_sizes": True})
+
+
 def test_folder_with_gt_uses_sensor_mode_and_resizes(tmp_path):
     files = F.write_rgbd_folder(tmp_path, 5, with_gt=True, rgb_suffix=".png")
     dm = RGBDFolderDataModule(tmp_path, image_size=(24, 32), augment=False)

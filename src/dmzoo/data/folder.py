@@ -93,6 +93,11 @@ class RGBDFolderDataModule(DepthDataModule):
         self.val_fraction = float(val_fraction)
         self._check_modes_possible(has_sensor=True, has_gt=self.has_gt)
         if layout == "folder":
+            taken = sorted({"depth_scale", "gt_scale", "with_gt", "exact_sizes", "stems"} & set(layout_options or {}))
+            if taken:
+                raise ValueError(f"layout_options {', '.join(taken)}: the DataModule sets these for the folder layout "
+                                 "(depth_scale and gt_scale are its own parameters, resize_rgb_to_depth gives "
+                                 "exact_sizes, gt/ gives with_gt, splits/ the stems); drop them from layout_options")
             self._folder_reading = dict(reading, depth_scale=depth_scale, gt_scale=gt_scale, with_gt=self.has_gt,
                                         exact_sizes=not resize_rgb_to_depth)
             self.capture = FolderSource(root_path, **self._folder_reading)
