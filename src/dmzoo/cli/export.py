@@ -26,7 +26,7 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--opset", type=int, default=18, help="ONNX opset version (18 or later)")
     parser.add_argument("--quantize", choices=("int8",), default=None,
                         help="ONNX: post-training static int8 quantisation, calibrated on --calibrate; a "
-                             "different function, faster on some CPUs (see docs/design.md for its cost)")
+                             "different function, faster on some CPUs (see docs/benchmarks.md for its cost)")
     parser.add_argument("--calibrate", help="with --quantize: a folder with rgb/ and depth/ frames like "
                                             "those the model will see")
     parser.add_argument("--depth-scale", type=float, default=None,
