@@ -177,3 +177,11 @@ def test_the_trainer_writes_checkpoints_safely_unless_a_config_names_a_checkpoin
     named = lightning_cli.DmzooCLI(args=[*common, "--trainer.plugins", "lightning.fabric.plugins.TorchCheckpointIO"],
                                    run=False).trainer
     assert type(named.strategy.checkpoint_io) is TorchCheckpointIO
+
+
+def test_a_recipe_given_a_model_that_does_not_resolve_is_one_line_with_status_2(tmp_path, capsys):
+    assert main(["recipe", "zoo_compare", "--models", "dm_lrn_b9", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err == ("dmzoo recipe zoo_compare: error: --models 'dm_lrn_b9': unknown model 'dm_lrn_b9'; did you mean "
+                   "'dm_lrn_b4'? (dmzoo models lists the names, dmzoo models --pretrained the tags); or nearest_fill, "
+                   "or MODEL=FILE\n")

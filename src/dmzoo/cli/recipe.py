@@ -7,7 +7,8 @@ from collections.abc import Sequence
 
 
 def main(argv: Sequence[str]) -> int:
-    """``dmzoo recipe NAME [ARGS]``: run one of :mod:`dmzoo.recipes`; returns the exit status."""
+    """``dmzoo recipe NAME [ARGS]``: run one of :mod:`dmzoo.recipes`; returns the exit status (2: an
+    error the user can fix, such as a model reference that does not resolve, printed as one line)."""
     from dmzoo.recipes import RECIPES
 
     if not argv or argv[0] not in RECIPES:
@@ -16,5 +17,14 @@ def main(argv: Sequence[str]) -> int:
         print(f"usage: dmzoo recipe NAME [--help | ARGS]\ndmzoo recipe: error: {given}; recipes:\n{listing}",
               file=sys.stderr)
         return 2
-    importlib.import_module(f"dmzoo.recipes.{argv[0]}").main(list(argv[1:]))
+    from dmzoo.cli.options import report_error
+    from dmzoo.lightning_cli import user_error
+
+    try:
+        importlib.import_module(f"dmzoo.recipes.{argv[0]}").main(list(argv[1:]))
+    except Exception as error:  # what the user can fix (a model reference, the data) is one line
+        cause = user_error(error)
+        if cause is None:
+            raise
+        return report_error(f"recipe {argv[0]}", cause)
     return 0

@@ -41,6 +41,7 @@ def predict(argv: Sequence[str]) -> int:
 def run_lightning(subcommand: str, argv: Sequence[str]) -> int:
     """Run ``DmzooCLI`` on ``subcommand`` and ``argv``; returns the exit status (2: an error the user
     can fix, printed as one ``dmzoo SUBCOMMAND: error: ...`` message)."""
+    from dmzoo.cli.options import report_error
     from dmzoo.lightning_cli import DmzooCLI, user_error
 
     verbose = "--verbose" in argv
@@ -50,6 +51,5 @@ def run_lightning(subcommand: str, argv: Sequence[str]) -> int:
         cause = user_error(error)
         if cause is None:
             raise
-        print(f"dmzoo {subcommand}: error: {cause}", file=sys.stderr)
-        return 2
+        return report_error(subcommand, cause)
     return 0
