@@ -109,9 +109,9 @@ class DmzooCLI(LightningCLI):
     def parse_arguments(self, parser: LightningArgumentParser, args: Any) -> None:
         """Parse ``args`` (default ``sys.argv[1:]``), then take the settings of its ``--ckpt_path``.
 
-        Shipped config names and ``--model TAG`` are resolved first. Unlike Lightning's own
-        parsing, there is no warning about ``args`` given beside a command line: dmzoo always hands
-        the parser the arguments it means (the command line it read, or the mapping that
+        Shipped config names and ``--model REF`` (:func:`resolve_model_references`) are resolved
+        first. Unlike Lightning's own parsing, there is no warning about ``args`` given beside a
+        command line: dmzoo always hands the parser the arguments it means (the command line it read, or the mapping that
         :func:`dmzoo.run` builds). The checkpoint is taken here (:meth:`_take_checkpoint_settings`),
         before Lightning reads ``ckpt_path`` itself: Lightning then finds a checked dmzoo checkpoint,
         reads it weights-only once more and takes the same settings.
