@@ -225,6 +225,8 @@ def test_model_tag_stands_for_the_pretrained_model_in_every_lightning_command(pl
         assert resolve_model_references(["--model", lightnings]) == ["--model", lightnings]  # LightningCLI's own
     with pytest.raises(ValueError, match=r"^unknown model 'dm_lrn_b9'.*did you mean"):
         resolve_model_references(["--model", "dm_lrn_b9"])
+    with pytest.raises(ValueError, match=r"^checkpoint 'Runs/B4/last.ckpt' does not exist"):  # capitals in a path
+        resolve_model_references(["--model", "Runs/B4/last.ckpt"])
     cli = DmzooCLI(args=["--config", SAMPLE, "--model", "dm_lrn_b0.mp3d", "--trainer.logger", "false"], run=False)
     reference = dmzoo.create_model("dm_lrn_b0", checkpoint_path=planted_cache).state_dict()
     assert cli.model.hparams.model == "dm_lrn_b0.mp3d"

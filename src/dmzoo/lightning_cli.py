@@ -204,9 +204,10 @@ def resolve_config_names(args: Sequence[str]) -> list[str]:
 
 
 #: What ``--model VALUE`` may also be for LightningCLI (``DepthCompletionSystem``, a class path, a
-#: config file or inline YAML/JSON): a value with capitals, braces or a colon, or naming a config
-#: file, is not a model reference.
+#: config file or inline YAML/JSON): unless it names a ``.ckpt`` or ``.onnx`` file, a value with
+#: capitals, braces or a colon, or naming a config file, is not a model reference.
 _NOT_A_REFERENCE = re.compile(r".*[A-Z{:].*|.*\.(ya?ml|json)", re.DOTALL)
+_FILE_REFERENCE = re.compile(r"[^\n{]*\.(ckpt|onnx)")
 
 
 def resolve_model_references(args: Sequence[str]) -> list[str]:
@@ -221,7 +222,7 @@ def resolve_model_references(args: Sequence[str]) -> list[str]:
             value, step = args[index + 1], 2
         elif arg.startswith("--model="):
             value, step = arg.removeprefix("--model="), 1
-        if value is None or _NOT_A_REFERENCE.fullmatch(value):
+        if value is None or (_NOT_A_REFERENCE.fullmatch(value) and not _FILE_REFERENCE.fullmatch(value)):
             resolved.append(arg)
             index += 1
             continue
