@@ -94,8 +94,7 @@ def _fresh_environment(home: Path) -> dict:
 def test_runtimes_and_promptda_leave_no_telemetry_under_a_fresh_home(tmp_path):
     runtimes = [name for name in ("onnxruntime", "openvino") if name in installed_runtimes()]
     promptda = importlib.util.find_spec("transformers") is not None
-    if not runtimes and not promptda:
-        pytest.skip("neither an exported runtime nor transformers is installed")
+    assert runtimes and promptda, "make install installs the onnx, openvino and promptda extras"
     config = ""
     if promptda:
         from test_prompt_da import TINY

@@ -106,8 +106,7 @@ def case(request, tmp_path, random_b0_checkpoint):
     if kind == "checkpoint":
         return Case(kind, random_b0_checkpoint, network_of_checkpoint(random_b0_checkpoint), False)
     if kind == "graph":
-        if GRAPH_RUNTIME not in installed_runtimes():
-            pytest.skip("onnxruntime is not installed (pip install 'dmzoo[onnx]')")
+        assert GRAPH_RUNTIME in installed_runtimes(), "make install installs the onnx extra"
         return Case(kind, write_plus_one_graph(tmp_path / "plus_one.onnx"), None, False)
     torch.manual_seed(SEEDS[kind])
     if kind == "system":
@@ -322,7 +321,7 @@ HUB_OFFLINE = ("We couldn't connect to 'https://huggingface.co' to load the file
 
 @pytest.mark.parametrize("entry", ["create_model", "load_module", "complete", "as_exportable"])
 def test_offline_a_hub_tag_fails_in_one_line_naming_the_hub_id(entry, monkeypatch, tmp_path):
-    transformers = pytest.importorskip("transformers")
+    import transformers
 
     def unreachable(*args, **kwargs):
         raise OSError(HUB_OFFLINE)
@@ -339,7 +338,7 @@ def test_offline_a_hub_tag_fails_in_one_line_naming_the_hub_id(entry, monkeypatc
 
 
 def test_with_hf_hub_offline_a_hub_tag_fails_in_one_line(monkeypatch):
-    huggingface_hub = pytest.importorskip("huggingface_hub")
+    import huggingface_hub
     monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     with pytest.raises(ModelDownloadError) as refused:

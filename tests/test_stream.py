@@ -259,7 +259,7 @@ def test_a_datamodule_option_that_does_nothing_in_stream_is_named_with_stream(ra
 
 
 def test_stream_from_a_camera_says_when_none_is_connected(random_b0_checkpoint, capsys):
-    rs = pytest.importorskip("pyrealsense2")
+    import pyrealsense2 as rs
     if len(rs.context().query_devices()):
         pytest.skip("a RealSense camera is connected")
     assert main(["stream", "--checkpoint", str(random_b0_checkpoint), "--camera", "realsense"]) == 2
@@ -270,8 +270,7 @@ def test_stream_from_a_camera_says_when_none_is_connected(random_b0_checkpoint, 
 
 def test_the_camera_source_aligns_scales_and_stops_through_the_sdk():
     """The live path on the SDK's own playback of a real D435 recording (one frame set, 640x480)."""
-    pytest.importorskip("pyrealsense2")
-    frames = list(RealSenseCamera(recording=BAG))
+    frames = list(RealSenseCamera(recording=BAG))  # make install installs pyrealsense2 (the realsense extra)
     assert len(frames) == 1
     frame = frames[0]
     assert frame.rgb.shape == (480, 640, 3) and frame.rgb.dtype == np.uint8
